@@ -1,0 +1,95 @@
+"""Discrete LQR (3.47)-(3.52) with python-control, and the default weights.
+
+The thesis set its diagonal weights experimentally and did not publish them
+(Section 6.2).  The defaults here follow Bryson's rule, Q_ii = 1/x_max^2,
+R_jj = 1/u_max^2, with the largest deviations one accepts near balance:
+2 deg of tilt, 0.5 rad/s of rate, and the drivers' 4 A.  The MPC uses the same
+weights (Section 6.3.1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control
+import numpy as np
+
+from .errors import DimensionError, ParameterError
+from .linearize import LinearModel
+
+#: Bryson's-rule ranges behind the default weights.
+ANGLE_MAX_RAD = np.deg2rad(2.0)
+RATE_MAX_RAD_S = 0.5
+CURRENT_MAX_A = 4.0
+
+
+def default_weights(model: LinearModel) -> tuple[np.ndarray, np.ndarray]:
+    """Default diagonal (Q, R) for a linear model with current inputs.
+
+    Angles get 1/(2 deg)^2, angle rates 1/(0.5 rad/s)^2, wheel speeds (if in the
+    state) a small 1/(600 rad/s)^2 so that they are regulated slowly, currents
+    1/(4 A)^2.
+    """
+    q = []
+    for name in model.state_names:
+        if name.startswith("omega_w"):
+            q.append(1.0 / 600.0**2)
+        elif name.endswith("_dot"):
+            q.append(1.0 / RATE_MAX_RAD_S**2)
+        else:
+            q.append(1.0 / ANGLE_MAX_RAD**2)
+    R = np.eye(model.nu) / CURRENT_MAX_A**2
+    return np.diag(q), R
+
+
+@dataclass(frozen=True)
+class LQRDesign:
+    """A discrete LQR design u = -K x.
+
+    Attributes
+    ----------
+    K : ndarray, shape (nu, nx)
+        Gain (A per state unit).
+    P : ndarray
+        Solution of the discrete algebraic Riccati equation (3.52).
+    closed_loop_eigenvalues : ndarray
+        Eigenvalues of A - B K (inside the unit circle when stabilizing).
+    Q, R : ndarray
+        The weights used.
+    """
+
+    K: np.ndarray
+    P: np.ndarray
+    closed_loop_eigenvalues: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+
+
+def design_lqr(model: LinearModel, Q: np.ndarray | None = None,
+               R: np.ndarray | None = None) -> LQRDesign:
+    """Infinite-horizon discrete LQR for a discrete linear model (3.51)-(3.52).
+
+    Raises
+    ------
+    ParameterError
+        If the model is continuous, or a weight is not symmetric positive
+        (semi)definite as (3.47) requires.
+    DimensionError
+        If a weight has the wrong shape.
+    """
+    if model.Ts is None:
+        raise ParameterError("design_lqr needs a discrete model: call model.discretize(Ts)")
+    Q0, R0 = default_weights(model)
+    Q = Q0 if Q is None else np.atleast_2d(np.asarray(Q, dtype=float))
+    R = R0 if R is None else np.atleast_2d(np.asarray(R, dtype=float))
+    if Q.shape != (model.nx, model.nx):
+        raise DimensionError(f"Q has shape {Q.shape}: expected ({model.nx}, {model.nx})")
+    if R.shape != (model.nu, model.nu):
+        raise DimensionError(f"R has shape {R.shape}: expected ({model.nu}, {model.nu})")
+    if np.linalg.eigvalsh(0.5 * (Q + Q.T)).min() < 0.0:
+        raise ParameterError(f"Q must be positive semidefinite; eigenvalues "
+                             f"{np.linalg.eigvalsh(Q)}")
+    if np.linalg.eigvalsh(0.5 * (R + R.T)).min() <= 0.0:
+        raise ParameterError(f"R must be positive definite; eigenvalues {np.linalg.eigvalsh(R)}")
+    K, P, eigs = control.dlqr(model.A, model.B, Q, R)
+    return LQRDesign(np.asarray(K), np.asarray(P), np.asarray(eigs), Q, R)
