@@ -109,7 +109,8 @@ def equilibrium_euler(com_body, phi: float = 0.0, printed_theta: bool = False) -
 def tilt_from_vertical(R: np.ndarray, com_body) -> float:
     """Angle (rad) between the corner-to-mass-centre vector and the upward vertical."""
     v = R @ _vec3(com_body, "com_body")
-    return float(np.arccos(np.clip(v[2] / np.linalg.norm(v), -1.0, 1.0)))
+    # atan2 of horizontal over vertical part: accurate near zero, where arccos is not
+    return float(np.arctan2(np.hypot(v[0], v[1]), v[2]))
 
 
 def gravity_in_body(R: np.ndarray, g: float) -> np.ndarray:

@@ -1,0 +1,199 @@
+"""The thesis' errata found by the cross-checks, each with its measured evidence.
+
+Every entry compares the PRINTED form against Pinocchio (or against the exact
+relation it claims) on the same seeded states as the model checks, and says
+how large the error is and where.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..kane import PRINTED_VARIANT, EdgeModel, KaneCube, KaneVariant, kane_matrix_form_model
+from ..kinematics import Q_inverse, equilibrium_euler, euler_from_rotation
+from ..linearize import analytic_model, pinocchio_model_linear
+from .checks_model import ModelContext, pinocchio_euler_accelerations
+from .model import Erratum
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.3g}"
+
+
+def gyroscopic_evidence(ctx: ModelContext) -> dict[str, np.ndarray]:
+    """Per state: |ω_w|_inf and the error of the printed (4.54) bias against Pinocchio (N m)."""
+    speeds, errors = [], []
+    for s in ctx.states:
+        q = ctx.q_of(s)
+        ref = ctx.corner.bias_u(q, s.u)
+        printed = ctx.kane_printed.bias(s.R, s.omega_c, s.omega_w)
+        speeds.append(np.max(np.abs(s.omega_w)))
+        errors.append(np.max(np.abs(printed - ref)))
+    return {"wheel_speed": np.array(speeds), "error": np.array(errors)}
+
+
+def model_errata(ctx: ModelContext) -> list[Erratum]:
+    """Errata of Chapters 3-4 with evidence from ``ctx``'s states."""
+    p = ctx.params
+    out: list[Erratum] = []
+
+    # (4.54)/(4.58) gyroscopic coefficient
+    ev = gyroscopic_evidence(ctx)
+    worst = int(np.argmax(ev["error"]))
+    ratio = ev["error"] / np.maximum(ev["wheel_speed"], 1e-300)
+    euler_err = 0.0
+    euler_ref_max = 0.0
+    for s in ctx.euler_states:
+        E = euler_from_rotation(s.R)
+        E_dot = Q_inverse(E) @ s.omega_c
+        ref = pinocchio_euler_accelerations(ctx, E, E_dot, s.omega_w, s.torque)
+        printed = ctx.kane_printed.euler_accelerations(E, E_dot, s.omega_w, s.torque)
+        euler_err = max(euler_err, float(np.max(np.abs(printed - ref))))
+        euler_ref_max = max(euler_ref_max, float(np.max(np.abs(ref))))
+    out.append(Erratum(
+        "(4.54), (4.58), (6.4); from (4.47)",
+        "I_3D ω̇_c + ω_c × (Ĩ_3D ω_c) − ω_c × ω_w [I_wz − I_w0] = T + (m_c r_1 + m_w r̃_w) × g",
+        "I_3D ω̇_c + ω_c × (Ĩ_3D ω_c) − I_wz ω_c × ω_w = T + (m_c r_1 + m_w r̃_w) × g",
+        f"printed bias differs from Pinocchio by up to {_fmt(ev['error'][worst])} N m (at |ω_w| = "
+        f"{_fmt(ev['wheel_speed'][worst])} rad/s); the error is I_w0 |ω_c × ω_w|, "
+        f"{_fmt(float(np.median(ratio)))} N m per rad/s of wheel speed (median), zero when the "
+        f"wheels stand still. In the Euler form (4.58) the printed Ë is off by up to "
+        f"{_fmt(euler_err)} rad/s² (largest |Ë| {_fmt(euler_ref_max)}). The corrected form agrees "
+        "with Pinocchio to round-off (check corner_bias). Kane's matrix form (3.35) evaluated "
+        "with T_k* = −I_k ω̇_k − ω_k × (I_k ω_k) in the casing frame reproduces the printed "
+        "(4.54) exactly; with ω_c × (I_k ω_k) it reproduces Pinocchio: the slip is in (4.47), "
+        "which applies Euler's equation (3.25b), valid in the wheel's own frame, with the wheel "
+        "inertia and rates expressed in the casing frame B.",
+        "none on the linearization at ω_w = 0 (6.11); the simulator and any model with "
+        "spinning wheels (the centre-of-gravity fall of Section 7) need the corrected term. "
+        "The remark of Section 4.5.6 that the gyroscopic effect vanishes for I_wz = I_w0 does "
+        "not hold."))
+
+    # (4.55) friction
+    fr_err = 0.0
+    for s in ctx.states:
+        corrected = ctx.kane.friction_forces(s.omega_c, s.omega_w)
+        printed = ctx.kane_printed.friction_forces(s.omega_c, s.omega_w)
+        fr_err = max(fr_err, float(np.max(np.abs(printed - corrected))))
+    out.append(Erratum(
+        "(4.39)-(4.40), (4.55)",
+        "Θ_wz ω̇_w = T − b ω_w (friction on the absolute spin, no reaction on the casing)",
+        "Θ_wz ω̇_w = T − b (ω_w + ω_c,axis) and the casing receives the same −b (ω_w + ω_c,axis): "
+        "the bearing friction acts on the wheel's speed relative to the casing, between the two",
+        f"with b = {p.b:g} N m s the generalized friction forces differ by up to {_fmt(fr_err)} "
+        f"N m over the sampled states (casing rates up to 10 rad/s); the relative form is the "
+        "one whose accelerations equal Pinocchio's ABA with a viscous joint torque −b v_rel "
+        "(check corner_accelerations).",
+        "small for b = 1.35e-5 N m s, but it adds a damping term to the linear models "
+        "(−b Q⁻¹I_3D⁻¹Q in the Ė block)."))
+
+    # (3.35) sign and (4.28)-(4.30) Jacobian sign
+    s = ctx.states[0]
+    M_ref = ctx.corner.mass_matrix_u(ctx.q_of(s))
+    M_print, _ = kane_matrix_form_model(p, s.R, s.u, PRINTED_VARIANT)
+    M_jac, _ = kane_matrix_form_model(p, s.R, s.u, KaneVariant(wheel_axis_sign=1))
+    out.append(Erratum(
+        "(3.35)",
+        "Σ [∂ω_k/∂u]ᵀ (T_k − T_k*) + Σ [∂v_k/∂u]ᵀ (F_k − F_k*) = 0",
+        "Σ [∂ω_k/∂u]ᵀ (T_k + T_k*) + Σ [∂v_k/∂u]ᵀ (F_k + F_k*) = 0, since (3.25) defines "
+        "F_k* = −m_k a_k and T_k* = −I_k ω̇_k − …; Kane's equations are F_r + F_r* = 0 (3.22)",
+        f"evaluated as printed with (3.25), the mass matrix comes out negated in the casing "
+        f"block: M[0,0] = {_fmt(M_print[0, 0])} against Pinocchio's {_fmt(M_ref[0, 0])} kg m². "
+        "Chapter 4 in fact uses the + form (4.41: T_1 − I_1ω̇_c − …).",
+        "none on Chapter 4's results."))
+    out.append(Erratum(
+        "(4.28)-(4.30)",
+        "lower blocks diag(1,0,0), diag(0,1,0), diag(0,0,1): ∂ω_k/∂ω_wk = +1",
+        "diag(−1,0,0), diag(0,−1,0), diag(0,0,−1): Table 4.2 gives wheel k the angular "
+        "velocity −ω_wk about its axis",
+        f"with the printed sign the wheel rows of (3.35) flip: the extracted mass matrix has "
+        f"{_fmt(M_jac[3, 3])} on the wheel diagonal against Pinocchio's {_fmt(M_ref[3, 3])} "
+        "kg m² (not positive definite). The wheel rows are homogeneous (= 0), so the equations "
+        "of motion (4.39) are unchanged.",
+        "none on the equations of motion; generalized forces on the wheel rows have the wrong "
+        "sign."))
+
+    # (4.70) edge model
+    edge_p, edge_c = EdgeModel(p, "printed"), EdgeModel(p, "corrected")
+    I_ref = float(ctx.edge.mass_matrix_u(ctx.edge.q_from_euler([0.0, np.pi / 4, 0.0]))[0, 0])
+    k_ref = edge_c.gravity_stiffness(np.pi / 4)
+    k_pr = edge_p.gravity_stiffness(np.pi / 4)
+    out.append(Erratum(
+        "(4.66)-(4.70)",
+        "I_2D = M l² + I_c0 and gravity M g l sin β (all masses at the geometric centre; "
+        "\"the casing isn't affected by the wheel inertia\")",
+        "I_2D = e_xᵀ I_3D e_x = I_c0 + m_c |r_1,⊥|² + m_w Σ|r_k,⊥|² + 2 I_w0: wheels 2 and 3 are "
+        "carried about the edge and add their non-axial inertia I_w0 each; the wheel masses "
+        "sit where (4.1) puts them (μ), which also lowers the gravity lever",
+        f"printed I_2D = {_fmt(edge_p.I_2D)} kg m² against Pinocchio's {_fmt(I_ref)} "
+        f"({100 * (edge_p.I_2D / I_ref - 1):+.1f} %); gravity stiffness at β = 0 printed "
+        f"{_fmt(k_pr)} against {_fmt(k_ref)} N m/rad ({100 * (k_pr / k_ref - 1):+.1f} %), with "
+        f"μ = {p.mu}. With the thesis' own assumption μ → 0 the inertia is still short by "
+        f"2 I_w0 = {_fmt(2 * p.I_w0)} kg m².",
+        "the unstable pole √(k/I_2D) of (6.3) moves; the corrected form agrees with Pinocchio "
+        "to round-off (check edge_accelerations)."))
+    out.append(Erratum(
+        "(4.70)",
+        "q̈_2 = T_1/I_wz + b q̇_2/I_wz",
+        "q̈_2 = T_1/I_wz − b (q̇_2 + q̇_1)/I_wz: friction opposes the relative wheel speed "
+        "(and (4.69) itself gives Q_2 = T_1 − b q̇_2)",
+        f"at the no-load speed {_fmt(p.omega_noload)} rad/s the printed sign accelerates the "
+        f"wheel by +{_fmt(p.b * p.omega_noload / p.I_wz)} rad/s² instead of braking it: the "
+        "printed model is unstable in the wheel speed.",
+        "a simulation of (4.70) as printed spins the wheel up without bound."))
+
+    # (4.11) second form
+    com = np.array([-0.02, 0.05, 0.08])  # a mass-centre direction with r_x < 0
+    E_first = equilibrium_euler(com)
+    E_second = equilibrium_euler(com, printed_theta=True)
+    out.append(Erratum(
+        "(4.11), second form",
+        "θ = atan2(sin ψ (r_x² + r_y²), r_x r_z)",
+        "θ = atan2(sin ψ r_x + cos ψ r_y, r_z) (the first form), or atan2(√(r_x² + r_y²), r_z)",
+        f"the two printed forms agree only for r_x > 0: for r̃_cb = {com.tolist()} m (r_x < 0) "
+        f"the second gives θ = {_fmt(E_second[1])} rad against {_fmt(E_first[1])} rad, which "
+        "puts the mass centre below the corner; at r_x = 0 it is atan2(0, 0).",
+        "none for a near-nominal cube (r_x ≈ r > 0); a general setpoint routine must use the "
+        "first form."))
+
+    # printed typography with a measured consequence
+    out.append(Erratum(
+        "Table D.4",
+        "L = 0.00463 H",
+        "L = 0.463 mH (datasheet, Appendix C line 11)",
+        "the datasheet printed in Appendix C gives 0.463 mH for the 24 V winding (k_t = 36.9 "
+        "mN m/A); Table D.4 is a factor 10 larger. With R = 0.6 Ω the electrical time "
+        "constant is 0.77 ms, not 7.7 ms.",
+        "supports the simplification of Section 4.6.1 (current loop much faster than the "
+        "16 ms control period) even more strongly."))
+    out.append(Erratum(
+        "(4.62)",
+        "T_i = k_t i = k_t (V_in − E)/R = (V_in − (ω_i − ω_j) k_ω)/R",
+        "T_i = k_t (V_in − (ω_i − ω_j) k_ω)/R",
+        f"the last expression drops k_t: it has the unit of a current (A), not a torque; "
+        f"at V_in = {p.V_bat} V and standstill it gives {_fmt(p.V_bat / p.R)} instead of "
+        f"{_fmt(p.k_t * p.V_bat / p.R)} N m.",
+        "none if the middle expression is used."))
+    out.append(Erratum(
+        "(6.3)",
+        "[ω_x; ω̇_x] = [0 1; Mgl/I_2D 0][β; ω_x] + [0; I_2D] T_1",
+        "[β̇; β̈] = [0 1; Mgl/I_2D 0][β; β̇] + [0; 1/I_2D] T_1",
+        "from (4.70), θ̈ = (Mgl sin β + T_1)/I_2D: the input gain is 1/I_2D = "
+        f"{_fmt(1 / EdgeModel(p, 'printed').I_2D)} (kg m²)⁻¹, not I_2D = "
+        f"{_fmt(EdgeModel(p, 'printed').I_2D)} kg m², a factor "
+        f"{_fmt(EdgeModel(p, 'printed').I_2D ** -2)} apart (the table of printed linear "
+        "models shows B off by ~100 %).",
+        "an LQR designed on the printed B would be ~250x too weak."))
+    return out
+
+
+def linear_evidence(ctx: ModelContext) -> dict[str, float]:
+    """Printed-vs-Pinocchio differences of the linear models, for the errata table."""
+    p = ctx.params
+    out = {}
+    for system in ("edge", "corner"):
+        printed = analytic_model(p, system, form="printed", input_unit="N m")
+        ref = pinocchio_model_linear(p, system, input_unit="N m")
+        out[f"{system}_A_rel"] = float(np.max(np.abs(printed.A - ref.A)) / np.max(np.abs(ref.A)))
+        out[f"{system}_B_rel"] = float(np.max(np.abs(printed.B - ref.B)) / np.max(np.abs(ref.B)))
+    return out

@@ -1,0 +1,47 @@
+"""Every numerical tolerance of the verification, with its reason, in one table.
+
+Errors are measured as ``max |a - b| / max(|b|_inf, floor)``: relative to the
+largest magnitude of the reference over all sampled states, so that a term that
+is zero at one state does not make the ratio meaningless.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+EPS = 2.220446049250313e-16  # double precision machine epsilon
+
+
+@dataclass(frozen=True)
+class Tolerance:
+    """A relative tolerance and why it is the right size."""
+
+    relative: float
+    reason: str
+
+
+TOLERANCES: dict[str, Tolerance] = {
+    "roundoff": Tolerance(
+        1e-12,
+        "double precision: both sides evaluate the same physics with O(100) flops on "
+        "quantities of similar magnitude; 1e-12 is ~5000 eps, far above round-off "
+        "(observed ~1e-15) and far below any modelling error (the errata are > 1e-4)."),
+    "roundoff_inverse": Tolerance(
+        1e-10,
+        "double precision through one 6x6 solve or inverse: condition number of the "
+        "mass matrix is ~1e2 (I_3D vs I_wz), so round-off is ~1e2 * 1e-15; 1e-10 leaves "
+        "margin and is still orders below the errata."),
+    "euler_form": Tolerance(
+        1e-9,
+        "double precision through Q^-1 at states with sin(theta) >= 0.1: Q^-1 amplifies "
+        "round-off by up to 1/sin(theta) = 10 and the 6x6 solve by ~1e2."),
+    "discretization": Tolerance(
+        1e-9,
+        "python-control's ZOH (matrix exponential, Pade approximation with scaling and "
+        "squaring) is accurate to ~1e-13 relative; 1e-9 bounds the difference of two "
+        "discretized models that agree to 1e-14 before."),
+    "urdf_sync": Tolerance(
+        0.0, "the checked-in URDF must equal the generator's output character for character"),
+    "symbolic": Tolerance(
+        0.0, "SymPy compares exact expressions: the difference must simplify to zero"),
+}
