@@ -204,8 +204,8 @@ class CubeParams:
             One sentence per finding, empty when everything is consistent.
         """
         found: list[str] = []
-        bodies = [("casing", self.I_casing)] + [
-            (f"wheel {k + 1}", self.I_wheel(k)) for k in range(3)]
+        # the three wheels share one inertia (up to axis order): check it once
+        bodies = [("casing", self.I_casing), ("each wheel", self.I_wheel(2))]
         for name, inertia in bodies:
             found.extend(inertia_findings(name, inertia))
         gap = self.mu * self.r - self.h / 2.0 - self.r_wheel

@@ -1,0 +1,73 @@
+"""`cubex verify`: run every check, collect errata and warnings, write HTML and JSON."""
+
+from __future__ import annotations
+
+import importlib.metadata
+import json
+import platform
+from pathlib import Path
+
+from ..params import FIELDS, CubeParams
+from .checks_linear import linear_section, lqr_section
+from .checks_model import ModelContext, model_sections
+from .errata import model_errata
+from .figures import corner_spin_figure, edge_fall_figure, gyroscopic_figure
+from .html import render_html
+from .model import Report, Section
+
+#: optional report contributions of later issues: module -> function(params) -> list[Section]
+EXTRA_SECTIONS = ("cubex_pin.report.checks_mpc",)
+
+
+def _versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for dist in ("cubex_pin", "pin", "numpy", "scipy", "control", "qpsolvers", "proxsuite"):
+        try:
+            out[dist] = importlib.metadata.version(dist)
+        except importlib.metadata.PackageNotFoundError:
+            out[dist] = "not installed"
+    return out
+
+
+def param_table(params: CubeParams) -> list[dict]:
+    defaults = CubeParams().to_dict()
+    values = params.to_dict()
+    return [{"name": name, "value": values[name], "unit": info["unit"],
+             "description": info["description"], "source": info["source"],
+             "changed": values[name] != defaults[name]} for name, info in FIELDS.items()]
+
+
+def build_report(params: CubeParams, n_states: int = 300, seed: int = 2017,
+                 figures: bool = True) -> Report:
+    """Run all checks for ``params``; nothing is written."""
+    import importlib
+
+    ctx = ModelContext(params, n_states=n_states, seed=seed)
+    sections: list[Section] = model_sections(ctx)
+    if figures:
+        corner = next(s for s in sections if s.title.startswith("Corner model"))
+        edge = next(s for s in sections if s.title.startswith("Edge model"))
+        corner.figures += [gyroscopic_figure(ctx), corner_spin_figure(ctx)]
+        edge.figures.append(edge_fall_figure(ctx))
+    sections += [linear_section(params), lqr_section(params)]
+    for module_name in EXTRA_SECTIONS:
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc:
+            if exc.name != module_name:
+                raise
+            continue
+        sections += module.report_sections(params)
+    return Report(params=params.to_dict(), param_table=param_table(params),
+                  warnings=params.consistency_warnings(), sections=sections,
+                  errata=model_errata(ctx), versions=_versions())
+
+
+def write_report(report: Report, out_dir: str | Path) -> tuple[Path, Path]:
+    """Write DIR/report.html and DIR/report.json; returns both paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    html_path, json_path = out / "report.html", out / "report.json"
+    html_path.write_text(render_html(report), encoding="utf-8")
+    json_path.write_text(json.dumps(report.to_json(), indent=2), encoding="utf-8")
+    return html_path, json_path
