@@ -284,10 +284,11 @@ def params_from_mapping(values: Mapping[str, Any], base: CubeParams | None = Non
     """
     base = CubeParams() if base is None else base
     for key, value in values.items():
+        if isinstance(value, dict):
+            raise ParameterError(f"{source}: [{key}] is a table; expected top-level keys "
+                                 f"'name = value' (e.g. {', '.join(FIELD_NAMES[:4])})")
         if key not in FIELD_NAMES:
             raise ParameterError(f"{source}: {_unknown_key_message(key)}")
-        if isinstance(value, dict):
-            raise ParameterError(f"{source}: [{key}] is a table; expected {key} = <number>")
     try:
         return dataclasses.replace(base, **dict(values))
     except ParameterError as exc:

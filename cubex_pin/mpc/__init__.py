@@ -1,0 +1,1 @@
+"""MPC solver core (placeholder, filled in below)."""

@@ -1,0 +1,255 @@
+"""The record of one simulated run and its summary metrics.
+
+Every array has one row per control instant t_k = k Ts, k = 0..N: the plant's
+true state at t_k and what the controller decided from it (held until
+t_{k+1}).  The last row's decision is recorded but not applied (the run ended).
+
+Metrics (:meth:`SimulationResult.summary`):
+
+* ``fell`` / ``fall_time_s``: a casing vertex other than the pivot reached the
+  floor (see :meth:`cubex_pin.sim.state.StateMap.floor_contact`), or the tilt
+  exceeded the optional ``fall_tilt_deg``; the run stops at that instant.
+* ``max_tilt_deg`` / ``final_tilt_deg``: the TRUE mass centre's tilt from the
+  vertical.
+* ``settling_time_s``: the first instant after which the setpoint error (the
+  tilt of the controller's own model mass centre, 0 at its setpoint) stays
+  within ``settle_band_deg`` (0.5 deg) until the end; 0 if it never left the
+  band, ``None`` if it is outside at the end or the cube fell.
+* ``max_abs_current_A``: the largest applied current; the largest request is
+  ``max_abs_current_request_A``.
+* ``max_abs_wheel_speed_rad_s``: the largest wheel speed RELATIVE to the casing
+  (the motor speed of (4.61), which the back-EMF limit bounds);
+  ``max_abs_wheel_speed_absolute_rad_s`` the largest absolute spin.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ParameterError
+from ..motor import Saturation
+
+#: How long before a fall a back-EMF saturation counts as "at the limit before the fall" (s).
+BACK_EMF_WINDOW_S = 1.0
+
+
+@dataclass
+class SimulationResult:
+    """A simulated run: arrays sampled at the control instants, and its metadata.
+
+    Attributes
+    ----------
+    system : str
+    t : ndarray, shape (N+1,)
+        Time (s).
+    q, v : ndarray
+        Pinocchio configuration and velocity (quaternion x, y, z, w; wheel
+        rates relative to the casing).
+    angles : ndarray, shape (N+1, 3) or (N+1, 1)
+        Euler angles E (corner) or theta (edge), rad, from the quaternion.
+    angle_deviation : ndarray
+        E - E_0 or beta = theta - theta_0 of the controller's equilibrium (rad).
+    rates : ndarray
+        dE/dt or theta_dot (rad/s).
+    omega_c : ndarray
+        Casing angular velocity in B (rad/s).
+    wheel_speed_absolute, wheel_speed_relative : ndarray, shape (N+1, n_wheels)
+        ω_w with the sign of Table 4.2, and the motor speed ω_w + ω_c (rad/s).
+    x_true, x_measured : ndarray, shape (N+1, nx)
+        The controller's deviation state, true and as measured.
+    current_request, current_applied : ndarray, shape (N+1, n_wheels)
+        Current requests and what the drivers delivered at t_k (A).
+    current_lower, current_upper : ndarray
+        The achievable current interval at t_k (A), ±i_max and (4.62).
+    saturation : ndarray of int8
+        :class:`~cubex_pin.motor.Saturation` flags at t_k.
+    tilt_deg : ndarray
+        True mass-centre tilt from the vertical (deg).
+    setpoint_error_deg : ndarray
+        Tilt of the controller's model mass centre (deg).
+    fell : bool
+    fall_time_s : float or None
+    controller_info : dict
+    state_names : tuple of str
+    Ts, step_s : float
+        Control period and integration step (s).
+    i_max_A, back_emf_speed_rad_s, full_current_speed_rad_s : float
+        Motor limits: ±i_max, V_bat/k_w and (V_bat - R i_max)/k_w.
+    settle_band_deg : float
+    metadata : dict
+        The configuration, for the JSON record.
+    """
+
+    system: str
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    angles: np.ndarray
+    angle_deviation: np.ndarray
+    rates: np.ndarray
+    omega_c: np.ndarray
+    wheel_speed_absolute: np.ndarray
+    wheel_speed_relative: np.ndarray
+    x_true: np.ndarray
+    x_measured: np.ndarray
+    current_request: np.ndarray
+    current_applied: np.ndarray
+    current_lower: np.ndarray
+    current_upper: np.ndarray
+    saturation: np.ndarray
+    tilt_deg: np.ndarray
+    setpoint_error_deg: np.ndarray
+    fell: bool
+    fall_time_s: float | None
+    controller_info: dict[str, Any]
+    state_names: tuple[str, ...]
+    Ts: float
+    step_s: float
+    i_max_A: float
+    back_emf_speed_rad_s: float
+    full_current_speed_rad_s: float
+    settle_band_deg: float = 0.5
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    # ------------------------------------------------------------ metrics
+    @property
+    def settling_time_s(self) -> float | None:
+        """First instant after which the setpoint error stays within the band (s)."""
+        if self.fell:
+            return None
+        outside = np.flatnonzero(self.setpoint_error_deg > self.settle_band_deg)
+        if outside.size == 0:
+            return 0.0
+        last = outside[-1]
+        if last == len(self.t) - 1:
+            return None
+        return float(self.t[last + 1])
+
+    def saturated(self, flag: Saturation) -> np.ndarray:
+        """Boolean (N+1, n_wheels): where the given limit was active."""
+        return (self.saturation & int(flag)) != 0
+
+    @property
+    def first_back_emf_time_s(self) -> float | None:
+        """First instant at which a motor was at the back-EMF limit (s)."""
+        hit = np.flatnonzero(self.saturated(Saturation.BACK_EMF).any(axis=1))
+        return float(self.t[hit[0]]) if hit.size else None
+
+    @property
+    def back_emf_limited_before_fall(self) -> bool:
+        """Whether a motor was at the back-EMF limit within 1 s before the fall."""
+        if not self.fell:
+            return False
+        recent = self.t >= self.fall_time_s - BACK_EMF_WINDOW_S
+        return bool(self.saturated(Saturation.BACK_EMF)[recent].any())
+
+    def summary(self) -> dict[str, Any]:
+        """The metrics as JSON-ready values (see the module docstring)."""
+        sat_current = self.saturated(Saturation.CURRENT)
+        sat_emf = self.saturated(Saturation.BACK_EMF)
+        return {
+            "system": self.system,
+            "fell": bool(self.fell),
+            "fall_time_s": self.fall_time_s,
+            "duration_s": float(self.t[-1]),
+            "max_tilt_deg": float(self.tilt_deg.max()),
+            "final_tilt_deg": float(self.tilt_deg[-1]),
+            "max_setpoint_error_deg": float(self.setpoint_error_deg.max()),
+            "final_setpoint_error_deg": float(self.setpoint_error_deg[-1]),
+            "settling_time_s": self.settling_time_s,
+            "settle_band_deg": self.settle_band_deg,
+            "max_abs_current_A": float(np.abs(self.current_applied).max()),
+            "max_abs_current_request_A": float(np.abs(self.current_request).max()),
+            "max_abs_wheel_speed_rad_s": float(np.abs(self.wheel_speed_relative).max()),
+            "max_abs_wheel_speed_absolute_rad_s": float(np.abs(self.wheel_speed_absolute).max()),
+            "current_limit_fraction": float(sat_current.any(axis=1).mean()),
+            "back_emf_limit_fraction": float(sat_emf.any(axis=1).mean()),
+            "first_back_emf_limit_time_s": self.first_back_emf_time_s,
+            "back_emf_limited_before_fall": self.back_emf_limited_before_fall,
+            "i_max_A": self.i_max_A,
+            "back_emf_speed_limit_rad_s": self.back_emf_speed_rad_s,
+            "Ts_s": self.Ts,
+            "integration_step_s": self.step_s,
+            "controller": self.controller_info,
+        }
+
+    # ------------------------------------------------------------- output
+    def to_json(self, path: str | Path) -> None:
+        """Write the summary and the configuration as JSON (NaN/inf written as null)."""
+        record = dict(self.summary())
+        record["config"] = self.metadata
+        Path(path).write_text(json.dumps(_jsonable(record), indent=2, allow_nan=False) + "\n",
+                              encoding="utf-8")
+
+    def trajectory_columns(self) -> dict[str, np.ndarray]:
+        """Named 1-D columns of the trajectory (the CSV/NPZ content)."""
+        columns: dict[str, np.ndarray] = {"t_s": self.t}
+        angle_names = ("phi", "theta", "psi") if self.system == "corner" else ("theta",)
+        for i, name in enumerate(angle_names):
+            columns[f"{name}_rad"] = self.angles[:, i]
+            columns[f"{name}_dot_rad_s"] = self.rates[:, i]
+        for i, name in enumerate(self.state_names):
+            columns[f"x_{name}"] = self.x_true[:, i]
+            columns[f"xmeas_{name}"] = self.x_measured[:, i]
+        for k in range(self.current_request.shape[1]):
+            columns[f"omega_w{k + 1}_abs_rad_s"] = self.wheel_speed_absolute[:, k]
+            columns[f"omega_w{k + 1}_rel_rad_s"] = self.wheel_speed_relative[:, k]
+            columns[f"i{k + 1}_request_A"] = self.current_request[:, k]
+            columns[f"i{k + 1}_applied_A"] = self.current_applied[:, k]
+            columns[f"i{k + 1}_saturation"] = self.saturation[:, k]
+        columns["tilt_deg"] = self.tilt_deg
+        columns["setpoint_error_deg"] = self.setpoint_error_deg
+        for i in range(self.q.shape[1]):
+            columns[f"q{i}"] = self.q[:, i]
+        for i in range(self.v.shape[1]):
+            columns[f"v{i}"] = self.v[:, i]
+        return columns
+
+    def save_trajectory(self, path: str | Path, fmt: str) -> Path:
+        """Write the trajectory as ``csv`` (one row per control instant) or ``npz``.
+
+        Returns
+        -------
+        Path
+            The file written.
+        """
+        columns = self.trajectory_columns()
+        path = Path(path)
+        if fmt == "npz":
+            np.savez_compressed(path, **columns)
+        elif fmt == "csv":
+            names = list(columns)
+            table = np.column_stack([columns[n] for n in names])
+            with path.open("w", newline="", encoding="utf-8") as handle:
+                writer = csv.writer(handle)
+                writer.writerow(names)
+                writer.writerows(table.tolist())
+        else:
+            raise ParameterError(f"trajectory format {fmt!r}: expected 'csv' or 'npz'")
+        return path
+
+
+def _jsonable(value: Any) -> Any:
+    """Plain JSON values: numpy scalars and arrays converted, non-finite floats as None."""
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, (np.bool_, bool)):
+        return bool(value)
+    if isinstance(value, (np.integer, int)):
+        return int(value)
+    if isinstance(value, (np.floating, float)):
+        return float(value) if math.isfinite(value) else None
+    if value is None or isinstance(value, str):
+        return value
+    return str(value)  # e.g. an enum or a path in a controller's info()
