@@ -168,7 +168,7 @@ class MotorModel:
         return self._apply(request, speed)
 
     def _apply(self, request: np.ndarray, speed: np.ndarray) -> MotorOutput:
-        """:meth:`apply` without input checks (the simulator's hot path)."""
+        """:meth:`apply` without input checks."""
         emf = self.k_w * speed
         v_low = (-self.V_bat - emf) / self.R
         v_high = (self.V_bat - emf) / self.R
@@ -185,17 +185,35 @@ class MotorModel:
         saturation = np.zeros(request.shape, dtype=np.int8)
         low_hit = request < lower
         high_hit = request > upper
-        # A bound is the driver's when it equals ±i_max, the battery's otherwise.
-        saturation[(low_hit & (lower == -self.i_max)) | (high_hit & (upper == self.i_max))] |= (
-            Saturation.CURRENT)
-        saturation[(low_hit & (lower > -self.i_max)) | (high_hit & (upper < self.i_max))] |= (
-            Saturation.BACK_EMF)
-        saturation[infeasible] = Saturation.CURRENT | Saturation.BACK_EMF
+        if low_hit.any() or high_hit.any() or infeasible.any():
+            # A bound is the driver's when it equals ±i_max, the battery's otherwise.
+            saturation[(low_hit & (lower == -self.i_max))
+                       | (high_hit & (upper == self.i_max))] |= _CURRENT
+            saturation[(low_hit & (lower > -self.i_max))
+                       | (high_hit & (upper < self.i_max))] |= _BACK_EMF
+            saturation[infeasible] = _CURRENT | _BACK_EMF
         return MotorOutput(current, self.k_t * current, lower, upper, saturation)
+
+    def held_current(self, request: np.ndarray, speed: np.ndarray,
+                     clipped_request: np.ndarray) -> np.ndarray:
+        """The applied current (A) only, for the simulator's integration steps.
+
+        ``clipped_request`` is the request clipped to ±i_max; it is the answer
+        whenever every |speed| <= :attr:`full_current_speed`, where the
+        back-EMF bounds are looser than the driver's (the common case, two
+        numpy calls instead of a dozen).
+        """
+        if np.abs(speed).max() <= self.full_current_speed:
+            return clipped_request
+        return self._apply(request, speed).current_A
 
     def torque(self, current_A) -> np.ndarray:
         """Motor torque T = k_t i (N m), (4.59)."""
         return self.k_t * _finite(current_A, "current (A)")
+
+
+_CURRENT = int(Saturation.CURRENT)
+_BACK_EMF = int(Saturation.BACK_EMF)
 
 
 def _finite(value, name: str) -> np.ndarray:

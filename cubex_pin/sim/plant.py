@@ -27,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from ..motor import MotorModel, MotorOutput
+from ..motor import MotorModel
 from ..params import CubeParams
 from ..pinocchio_model import PinocchioCube
 
@@ -60,12 +60,19 @@ class Plant:
 
     # ---------------------------------------------------------- dynamics
     def acceleration(self, q: np.ndarray, v: np.ndarray, motor_torque: np.ndarray,
-                     root_force: np.ndarray | None) -> np.ndarray:
-        """dv/dt by ABA for held motor torques (N m) and a generalized push force on the root."""
+                     root_force: np.ndarray | None = None) -> np.ndarray:
+        """dv/dt by ABA for motor torques (N m) and a generalized push force on the root."""
+        self._set_root_force(root_force)
+        return self._acc(q, v, -motor_torque)
+
+    def _set_root_force(self, root_force: np.ndarray | None) -> None:
+        self._tau[:self.n] = 0.0 if root_force is None else root_force
+
+    def _acc(self, q: np.ndarray, v: np.ndarray, wheel_drive: np.ndarray) -> np.ndarray:
+        """ABA with the root force already in place; wheel joints get drive - b v_rel."""
         n = self.n
         tau = self._tau
-        tau[:n] = 0.0 if root_force is None else root_force
-        tau[n:] = -motor_torque - self._b * v[n:]
+        tau[n:] = wheel_drive - self._b * v[n:]
         return pin.aba(self.model, self.data, q, v, tau).copy()
 
     def root_force(self, q: np.ndarray, torque_world: np.ndarray) -> np.ndarray:
@@ -74,10 +81,6 @@ class Plant:
             quat = pin.Quaternion(q[3], q[0], q[1], q[2])  # Pinocchio stores (x, y, z, w)
             return quat.matrix().T @ torque_world
         return np.array([torque_world[0]])
-
-    def motor_output(self, v: np.ndarray, current_request: np.ndarray) -> MotorOutput:
-        """The drivers' response at the wheel speeds of v, (4.59)-(4.62)."""
-        return self.motor._apply(current_request, -v[self.n:])
 
     def _xi_rate(self, xi: np.ndarray, w: np.ndarray) -> np.ndarray:
         """dξ/dt for the stage velocity w at ξ: SO(3) inverse right Jacobian on the root."""
@@ -108,20 +111,22 @@ class Plant:
         """
         h = self.h
         model = self.model
-        acc = self.acceleration
-        a1 = acc(q, v, motor_torque, root_force)
+        acc = self._acc
+        drive = -motor_torque  # the motor's torque on wheel joint k is -k_t i_k
+        self._set_root_force(root_force)  # held over the step
+        a1 = acc(q, v, drive)
         xi = 0.5 * h * v
         v2 = v + 0.5 * h * a1
         k2 = self._xi_rate(xi, v2)
-        a2 = acc(pin.integrate(model, q, xi), v2, motor_torque, root_force)
+        a2 = acc(pin.integrate(model, q, xi), v2, drive)
         xi = 0.5 * h * k2
         v3 = v + 0.5 * h * a2
         k3 = self._xi_rate(xi, v3)
-        a3 = acc(pin.integrate(model, q, xi), v3, motor_torque, root_force)
+        a3 = acc(pin.integrate(model, q, xi), v3, drive)
         xi = h * k3
         v4 = v + h * a3
         k4 = self._xi_rate(xi, v4)
-        a4 = acc(pin.integrate(model, q, xi), v4, motor_torque, root_force)
+        a4 = acc(pin.integrate(model, q, xi), v4, drive)
         q_next = pin.integrate(model, q, (h / 6.0) * (v + 2.0 * (k2 + k3) + k4))
         v_next = v + (h / 6.0) * (a1 + 2.0 * (a2 + a3) + a4)
         return q_next, v_next

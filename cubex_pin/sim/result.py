@@ -157,13 +157,13 @@ class SimulationResult:
         return {
             "system": self.system,
             "fell": bool(self.fell),
-            "fall_time_s": self.fall_time_s,
-            "duration_s": float(self.t[-1]),
+            "fall_time_s": _round_time(self.fall_time_s),
+            "duration_s": _round_time(float(self.t[-1])),
             "max_tilt_deg": float(self.tilt_deg.max()),
             "final_tilt_deg": float(self.tilt_deg[-1]),
             "max_setpoint_error_deg": float(self.setpoint_error_deg.max()),
             "final_setpoint_error_deg": float(self.setpoint_error_deg[-1]),
-            "settling_time_s": self.settling_time_s,
+            "settling_time_s": _round_time(self.settling_time_s),
             "settle_band_deg": self.settle_band_deg,
             "max_abs_current_A": float(np.abs(self.current_applied).max()),
             "max_abs_current_request_A": float(np.abs(self.current_request).max()),
@@ -171,7 +171,7 @@ class SimulationResult:
             "max_abs_wheel_speed_absolute_rad_s": float(np.abs(self.wheel_speed_absolute).max()),
             "current_limit_fraction": float(sat_current.any(axis=1).mean()),
             "back_emf_limit_fraction": float(sat_emf.any(axis=1).mean()),
-            "first_back_emf_limit_time_s": self.first_back_emf_time_s,
+            "first_back_emf_limit_time_s": _round_time(self.first_back_emf_time_s),
             "back_emf_limited_before_fall": self.back_emf_limited_before_fall,
             "i_max_A": self.i_max_A,
             "back_emf_speed_limit_rad_s": self.back_emf_speed_rad_s,
@@ -181,9 +181,10 @@ class SimulationResult:
         }
 
     # ------------------------------------------------------------- output
-    def to_json(self, path: str | Path) -> None:
-        """Write the summary and the configuration as JSON (NaN/inf written as null)."""
+    def to_json(self, path: str | Path, extra: dict[str, Any] | None = None) -> None:
+        """Write the summary, ``extra`` and the configuration as JSON (NaN/inf as null)."""
         record = dict(self.summary())
+        record.update(extra or {})
         record["config"] = self.metadata
         Path(path).write_text(json.dumps(_jsonable(record), indent=2, allow_nan=False) + "\n",
                               encoding="utf-8")
@@ -234,6 +235,11 @@ class SimulationResult:
         else:
             raise ParameterError(f"trajectory format {fmt!r}: expected 'csv' or 'npz'")
         return path
+
+
+def _round_time(t: float | None) -> float | None:
+    """A time k Ts without the floating-point tail of the product (ns resolution)."""
+    return None if t is None else round(t, 9)
 
 
 def _jsonable(value: Any) -> Any:

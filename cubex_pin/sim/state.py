@@ -73,6 +73,9 @@ class Observation:
         Absolute wheel spins ω_w with the sign of Table 4.2 (rad/s).
     wheel_rel : ndarray
         Motor speeds relative to the casing, ω_w + ω_c = -v_wheel (rad/s), (4.61).
+    q, v : ndarray
+        Pinocchio's configuration and velocity (for sensors that synthesize raw
+        IMU or encoder readings).
     """
 
     R: np.ndarray
@@ -81,6 +84,8 @@ class Observation:
     omega_c: np.ndarray
     wheel_abs: np.ndarray
     wheel_rel: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
 
 
 class StateMap:
@@ -135,7 +140,7 @@ class StateMap:
             rates = omega_c.copy()
         wheel_rel = -v[n:]
         wheel_abs = wheel_rel - omega_c
-        return Observation(R, angles, rates, omega_c, wheel_abs, wheel_rel)
+        return Observation(R, angles, rates, omega_c, wheel_abs, wheel_rel, q, v)
 
     def deviation(self, obs: Observation) -> np.ndarray:
         """The controller's state x: (E - E_0, Ė[, ω_w]) or (beta, theta_dot[, ω_w1]).

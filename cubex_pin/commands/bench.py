@@ -1,0 +1,98 @@
+"""``cubex bench``: the simulator's real-time factor (simulated s per wall-clock s), LQR loop.
+
+Each system runs its thesis scenario (edge-2deg, corner-offset) with the LQR
+for ``--duration`` simulated seconds; the simulator is built once and only
+:meth:`Simulator.run` is timed, ``--repeats`` times after one warm-up run.
+Prints a Markdown table of the medians.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import statistics
+
+import numpy as np
+import pinocchio as pin
+
+from ..errors import ParameterError
+from ..params import load_params
+from ..scenarios import get_scenario
+from ..simulate import Simulator
+
+#: the scenario timed for each system
+BENCH_SCENARIOS = {"edge": "edge-2deg", "corner": "corner-offset"}
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "bench", help="real-time factor of the simulator (LQR closed loop)",
+        description="Time the nonlinear simulator with the LQR and print a Markdown table "
+                    "of median real-time factors (simulated seconds per wall-clock second).")
+    parser.add_argument("--system", choices=("edge", "corner", "both"), default="both")
+    parser.add_argument("--duration", type=float, default=10.0, metavar="S",
+                        help="simulated seconds per run (default 10)")
+    parser.add_argument("--repeats", type=int, default=5, metavar="N",
+                        help="timed runs per system (default 5)")
+    parser.add_argument("--substeps", type=int, default=None, metavar="N",
+                        help="integration steps per control period (default 8)")
+    parser.add_argument("--params", metavar="FILE", help="TOML parameter file")
+    parser.set_defaults(func=run)
+
+
+def bench_system(system: str, duration_s: float, repeats: int, params,
+                 substeps: int | None = None) -> dict:
+    """Time ``repeats`` runs of one system's scenario; medians and extremes.
+
+    Returns
+    -------
+    dict
+        ``system``, ``scenario``, ``simulated_s``, ``Ts_s``, ``step_s``,
+        ``repeats``, ``wall_s`` (list), ``median_wall_s``, ``median_rtf``,
+        ``min_rtf``, ``max_rtf``, ``steps_per_s`` (integration steps per wall s).
+    """
+    scenario = get_scenario(BENCH_SCENARIOS[system])
+    changes = {"controller": "lqr", "duration_s": duration_s}
+    if substeps is not None:
+        changes["substeps"] = substeps
+    simulator = Simulator(scenario.with_overrides(**changes), params)
+    result, _ = simulator.timed_run()  # warm-up: caches, lazy imports
+    simulated = float(result.t[-1])
+    walls = [simulator.timed_run()[1] for _ in range(repeats)]
+    rtfs = [simulated / w for w in walls]
+    median_wall = statistics.median(walls)
+    return {"system": system, "scenario": scenario.name, "simulated_s": simulated,
+            "Ts_s": simulator.Ts, "step_s": simulator.step_s, "repeats": repeats,
+            "wall_s": walls, "median_wall_s": median_wall,
+            "median_rtf": statistics.median(rtfs), "min_rtf": min(rtfs), "max_rtf": max(rtfs),
+            "steps_per_s": simulated / simulator.step_s / median_wall}
+
+
+def markdown_table(rows: list[dict]) -> str:
+    """The bench results as a Markdown table."""
+    lines = ["| system | scenario | simulated (s) | Ts / step (ms) | repeats | median wall (s) "
+             "| real-time factor (median) | min – max | integration steps/s |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        lines.append(
+            f"| {r['system']} | {r['scenario']} | {r['simulated_s']:.2f} | "
+            f"{r['Ts_s'] * 1e3:g} / {r['step_s'] * 1e3:g} | {r['repeats']} | "
+            f"{r['median_wall_s']:.3f} | {r['median_rtf']:.1f} | "
+            f"{r['min_rtf']:.1f} – {r['max_rtf']:.1f} | {r['steps_per_s']:.0f} |")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    if not (np.isfinite(args.duration) and args.duration > 0.0):
+        raise ParameterError(f"--duration {args.duration}: expected a positive number of seconds")
+    if args.repeats < 1:
+        raise ParameterError(f"--repeats {args.repeats}: expected >= 1")
+    params = load_params(args.params)
+    systems = ("edge", "corner") if args.system == "both" else (args.system,)
+    rows = [bench_system(s, args.duration, args.repeats, params, args.substeps) for s in systems]
+    print(markdown_table(rows))
+    print()
+    print(f"LQR closed loop, RKMK4 with Pinocchio ABA; Python {platform.python_version()}, "
+          f"pinocchio {pin.__version__}, numpy {np.__version__}, {platform.machine()}; "
+          "medians over the repeats after one warm-up run.")
+    return 0

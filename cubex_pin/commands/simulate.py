@@ -1,0 +1,188 @@
+"""``cubex simulate``: run the nonlinear closed loop, write plots, result.json and a trajectory."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+from typing import Any
+
+from ..errors import ParameterError
+from ..linearize import equilibrium
+from ..params import load_params
+from ..pinocchio_model import SYSTEMS
+from ..scenarios import SCENARIOS, get_scenario
+from ..sim.plots import plot_all
+from ..sim.sensors import NoiseLevels
+from ..simulate import CONTROLLERS, Push, SimulationConfig, Simulator, corner_tilt_deviation
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "simulate", help="nonlinear closed-loop simulation (Pinocchio) of a scenario",
+        description="Simulate the cube with Pinocchio's forward dynamics, the motor model "
+                    "(±4 A, back-EMF limit (4.62)) and a controller; write PNG plots, "
+                    "result.json and optionally the trajectory.",
+        epilog=f"scenarios: {', '.join(SCENARIOS)}")
+    parser.add_argument("--system", choices=SYSTEMS,
+                        help="corner or edge balancing (default: the scenario's)")
+    parser.add_argument("--controller", choices=CONTROLLERS,
+                        help="lqr (default), none, or mpc")
+    parser.add_argument("--solver", help="QP solver of the MPC (with --controller mpc)")
+    parser.add_argument("--scenario", metavar="NAME",
+                        help=f"a preset: {', '.join(SCENARIOS)}")
+    parser.add_argument("--initial-tilt-deg", type=float, metavar="X",
+                        help="initial tilt from the equilibrium (deg): beta for the edge; for "
+                             "the corner a rotation about the world X axis")
+    parser.add_argument("--cog-offset-mm", metavar="X,Y,Z",
+                        help="the plant's true mass-centre offset (mm, body frame); the "
+                             "controller keeps the nominal parameters")
+    parser.add_argument("--controller-knows-cog", action="store_true",
+                        help="design the controller on the true (offset) parameters, as a "
+                             "perfect offset finder would")
+    parser.add_argument("--push", metavar="T,MX,MY,MZ[,DUR]",
+                        help="push at T s by the world-frame torque (MX, MY, MZ) N m for DUR s "
+                             "(default 0.02); 'none' removes a scenario's push")
+    parser.add_argument("--noise", action="store_true",
+                        help="add seeded white measurement noise (default levels)")
+    parser.add_argument("--seed", type=int, default=None, help="noise seed (default 0)")
+    parser.add_argument("--sensor-lag-s", type=float, metavar="T",
+                        help="first-order lag time constant on the measured state (s)")
+    parser.add_argument("--duration", type=float, metavar="S", help="simulated time (s)")
+    parser.add_argument("--substeps", type=int, metavar="N",
+                        help="integration steps per 16 ms control period (default 8)")
+    parser.add_argument("--wheel-states", action="store_true",
+                        help="design the controller with the wheel speeds in its state")
+    parser.add_argument("--params", metavar="FILE", help="TOML parameter file")
+    parser.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    parser.add_argument("--save-trajectory", choices=("csv", "npz"),
+                        help="also write the trajectory as DIR/trajectory.csv or .npz")
+    parser.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    parser.set_defaults(func=run)
+
+
+def parse_numbers(text: str, counts: tuple[int, ...], option: str, unit: str) -> list[float]:
+    """Comma-separated finite numbers, as many as one of ``counts``.
+
+    Raises
+    ------
+    ParameterError
+        With the option's name and what was expected.
+    """
+    expected = " or ".join(str(c) for c in counts)
+    try:
+        values = [float(part) for part in text.split(",")]
+    except ValueError:
+        raise ParameterError(f"{option} {text!r}: expected {expected} comma-separated numbers "
+                             f"({unit})") from None
+    if len(values) not in counts:
+        raise ParameterError(f"{option} {text!r}: expected {expected} comma-separated numbers "
+                             f"({unit}), got {len(values)}")
+    if not all(math.isfinite(x) for x in values):
+        raise ParameterError(f"{option} {text!r}: expected finite numbers")
+    return values
+
+
+def build_config(args: argparse.Namespace, params) -> tuple[SimulationConfig, str | None]:
+    """The simulation configuration from the command line (scenario, then overrides)."""
+    scenario = None
+    if args.scenario is not None:
+        scenario = get_scenario(args.scenario)
+        if args.system is not None and args.system != scenario.system:
+            raise ParameterError(f"--system {args.system} contradicts scenario "
+                                 f"{scenario.name!r}, which is for the {scenario.system} system")
+        config = scenario.config
+    elif args.system is None:
+        raise ParameterError("give --system edge|corner or --scenario NAME")
+    else:
+        config = SimulationConfig(args.system)
+    changes: dict[str, Any] = {}
+    if args.controller is not None:
+        changes["controller"] = args.controller
+    if args.solver is not None:
+        changes["solver"] = args.solver
+    if args.duration is not None:
+        changes["duration_s"] = args.duration
+    if args.initial_tilt_deg is not None:
+        tilt = math.radians(args.initial_tilt_deg)
+        if not math.isfinite(tilt) or abs(args.initial_tilt_deg) >= 45.0:
+            raise ParameterError(f"--initial-tilt-deg {args.initial_tilt_deg}: expected a "
+                                 "finite angle below 45 deg (the casing touches the floor)")
+        if config.system == "edge":
+            changes["initial_angles_rad"] = (tilt,)
+        else:
+            E0 = equilibrium(params, "corner")
+            changes["initial_angles_rad"] = tuple(corner_tilt_deviation(E0, tilt))
+    if args.cog_offset_mm is not None:
+        mm = parse_numbers(args.cog_offset_mm, (3,), "--cog-offset-mm", "mm")
+        changes["cog_offset_m"] = tuple(x * 1e-3 for x in mm)
+    if args.push is not None:
+        if args.push.strip().lower() == "none":
+            changes["push"] = None
+        else:
+            values = parse_numbers(args.push, (4, 5), "--push", "s, N m, N m, N m[, s]")
+            changes["push"] = Push(values[0], tuple(values[1:4]),
+                                   values[4] if len(values) == 5 else 0.02)
+    if args.controller_knows_cog:
+        changes["design_on_plant"] = True
+    if args.noise:
+        changes["noise"] = NoiseLevels()
+    if args.seed is not None:
+        changes["seed"] = args.seed
+    if args.sensor_lag_s is not None:
+        changes["sensor_lag_s"] = args.sensor_lag_s
+    if args.substeps is not None:
+        changes["substeps"] = args.substeps
+    if args.wheel_states:
+        changes["wheel_states"] = True
+    config = config.replace(**changes) if changes else config
+    return config, None if scenario is None else scenario.name
+
+
+def _fmt_time(t) -> str:
+    return "never" if t is None else f"{t:.3f} s"
+
+
+def run(args: argparse.Namespace) -> int:
+    params = load_params(args.params)
+    config, scenario = build_config(args, params)
+    out = Path(args.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ParameterError(f"--out {str(out)!r}: cannot create it: {exc.strerror}") from None
+    simulator = Simulator(config, params)
+    result, wall = simulator.timed_run()
+    summary = result.summary()
+    extra = {"scenario": scenario, "params_file": args.params,
+             "wall_time_s": wall, "real_time_factor": float(result.t[-1]) / wall}
+    result.to_json(out / "result.json", extra=extra)
+    written = ["result.json"]
+    if not args.no_plots:
+        written += [p.name for p in plot_all(result, out)]
+    if args.save_trajectory:
+        path = result.save_trajectory(out / f"trajectory.{args.save_trajectory}",
+                                      args.save_trajectory)
+        written.append(path.name)
+    name = config.controller if isinstance(config.controller, str) else "custom"
+    print(f"cubex simulate: {config.system}, controller {name}"
+          + (f" ({config.solver})" if config.solver else "")
+          + (f", scenario {scenario}" if scenario else "")
+          + f", {summary['duration_s']:.3f} s simulated in {wall:.2f} s "
+            f"(RKMK4, h = {result.step_s * 1e3:g} ms, Ts = {result.Ts * 1e3:g} ms)")
+    if result.fell:
+        emf = summary["first_back_emf_limit_time_s"]
+        emf_text = ("the back-EMF limit was never reached" if emf is None
+                    else f"back-EMF limit first reached at {emf:.3f} s")
+        print(f"  FELL at {summary['fall_time_s']:.3f} s (max tilt {summary['max_tilt_deg']:.2f} "
+              f"deg); {emf_text}")
+    else:
+        print(f"  balanced: max tilt {summary['max_tilt_deg']:.2f} deg, final "
+              f"{summary['final_tilt_deg']:.3f} deg, settled within "
+              f"{summary['settle_band_deg']:g} deg at {_fmt_time(summary['settling_time_s'])}")
+    print(f"  max |i| applied {summary['max_abs_current_A']:.2f} A (requested "
+          f"{summary['max_abs_current_request_A']:.2f} A, limit ±{result.i_max_A:g} A); "
+          f"max |wheel speed| {summary['max_abs_wheel_speed_rad_s']:.1f} rad/s relative to the "
+          f"casing (back-EMF limit {result.back_emf_speed_rad_s:.0f} rad/s)")
+    print(f"  wrote {', '.join(written)} to {out}")
+    return 0
