@@ -40,6 +40,11 @@ TOLERANCES: dict[str, Tolerance] = {
         "python-control's ZOH (matrix exponential, Pade approximation with scaling and "
         "squaring) is accurate to ~1e-13 relative; 1e-9 bounds the difference of two "
         "discretized models that agree to 1e-14 before."),
+    "integration": Tolerance(
+        1e-6,
+        "RKMK4 with h = 2 ms has a global error O(h^4): the drift of conserved quantities "
+        "over 3 s is ~1e-9 relative (halving h divides it by ~16); 1e-6 flags a broken "
+        "integrator or model while leaving room for the step size."),
     "urdf_sync": Tolerance(
         0.0, "the checked-in URDF must equal the generator's output character for character"),
     "symbolic": Tolerance(

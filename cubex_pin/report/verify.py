@@ -16,7 +16,8 @@ from .html import render_html
 from .model import Report, Section
 
 #: optional report contributions of later issues: module -> function(params) -> list[Section]
-EXTRA_SECTIONS = ("cubex_pin.report.checks_symbolic", "cubex_pin.report.checks_mpc")
+EXTRA_SECTIONS = ("cubex_pin.report.checks_symbolic", "cubex_pin.report.checks_sim",
+                  "cubex_pin.report.checks_mpc")
 
 
 def _versions() -> dict[str, str]:
