@@ -90,10 +90,16 @@ def report_sections(params: CubeParams) -> list[Section]:
     title = "Nonlinear simulator"
     checks = _conservation_checks(params, title)
     scenario_checks, table, data, figure = _scenario_rows(params, title)
-    section = Section(title, "Pinocchio forward dynamics with the quaternion kept on the "
-                      "manifold (RKMK4), the motor model of Section 4.6 and wheel friction on "
-                      "the relative speed.", checks + scenario_checks, tables=[table],
-                      data={"scenarios": data})
+    intro = ("Pinocchio forward dynamics with the quaternion kept on the manifold (RKMK4), the "
+             "motor model of Section 4.6 and wheel friction on the relative speed.")
+    if params == CubeParams():
+        checks += scenario_checks
+    else:
+        # the scenarios' outcomes (balance from 2°, fall with 2 mm) are facts about the
+        # thesis' cube; for another cube they are results to read, not pass/fail checks
+        intro += (" The scenario outcomes are checked for the thesis' cube only; with these "
+                  "parameters they are shown as results.")
+    section = Section(title, intro, checks, tables=[table], data={"scenarios": data})
     if figure is not None:
         section.figures.append(figure)
     return [section]
