@@ -60,6 +60,9 @@ DEFAULT_MAX_ITER = 500
 #: With a valid L the residual of the accelerated method stays within a modest
 #: multiple of its start (O(1)-O(10) here); a too small L grows it geometrically.
 DIVERGENCE_FACTOR = 1e4
+#: Divergence at the iteration cap: the residual ended this many times above its
+#: first value (slow growth; a valid L that is merely slow ends near or below it).
+CAP_GROWTH = 10.0
 #: Relative threshold below which an entry of P D or P counts as a round-off zero.
 STRUCTURAL_ZERO = 1e-12
 
@@ -197,7 +200,8 @@ class FastDualGradient:
     divergence_factor : float
         Divergence is declared when the residual exceeds this multiple of its
         first value in the solve, or is not finite, or when the cap is reached
-        with the residual above its first value.
+        with the residual above :data:`CAP_GROWTH` times its first value.  A
+        cap reached otherwise is status ``"max_iter"`` (never ``"converged"``).
 
     Notes
     -----
@@ -253,8 +257,8 @@ class FastDualGradient:
         if variant == "factored":
             self.P = None
             self.L = 1.0 if L is None else float(L)
-            self._ab = _lower_band_storage(clean_structural_zeros(Lc))
-            self.Lc = Lc
+            self.Lc = clean_structural_zeros(Lc)
+            self._ab = _lower_band_storage(self.Lc)
         else:
             if variant == "full":
                 P = sla.solve_triangular(Lc, np.eye(problem.neq), lower=True)
@@ -270,8 +274,10 @@ class FastDualGradient:
                 L = 1.0 if variant == "full" else lipschitz_constant(problem, P)
             self.L = float(L)
             self.Lc = Lc
-            self._G = np.ascontiguousarray(-(self._hinv[:, None] * (problem.D.T @ P.T)))
-            self._PL = np.ascontiguousarray(P / self.L)
+            # round-off entries (relative 1e-12, e.g. from the decoupled tilt axes of
+            # the corner model) are zeroed so the compiled kernel stores the same data
+            self._G = clean_structural_zeros(-(self._hinv[:, None] * (problem.D.T @ P.T)))
+            self._PL = clean_structural_zeros(P / self.L)
         if not self.L > 0.0:
             raise ProblemError(f"L = {self.L}: expected > 0")
 
@@ -280,7 +286,6 @@ class FastDualGradient:
         self._lam_old = np.zeros(problem.neq)
         self._mu = np.zeros(problem.neq)
         self._r = np.zeros(problem.neq)
-        self._y = np.zeros(problem.neq)
         self._w = np.zeros(problem.nz)
         self._tmp_x = np.zeros((N, nx))
         self._R = self._r.reshape(N, nx)
@@ -323,8 +328,9 @@ class FastDualGradient:
         DivergenceError
             If the iteration diverged and ``on_divergence == "raise"``.
         """
-        d = self.problem.d(x0)
+        x0 = self.problem.check_state(x0)
         start = time.perf_counter()
+        d = self.problem.E @ x0  # line 4 of Algorithm 1
         if self.warm_start == "cold":
             self.reset()
         elif self.warm_start == "shift":
@@ -338,7 +344,7 @@ class FastDualGradient:
         if res <= self.tol:
             status = CONVERGED
         elif not np.isfinite(res) or res > self.divergence_factor * first or (
-                iters >= self.max_iter and res > first):
+                iters >= self.max_iter and res > CAP_GROWTH * first):
             status = DIVERGED
         else:
             status = MAX_ITER
@@ -355,6 +361,24 @@ class FastDualGradient:
                              solver=self.name, detail=status)
         self.last_result = result
         return result
+
+    def kernel_data(self) -> dict:
+        """The data the iteration runs on, for :mod:`cubex_pin.mpc.ckernel`.
+
+        Returns
+        -------
+        dict
+            ``hinv``, ``c`` (= -H^-1 h), ``lb``, ``ub`` (nz,); ``L``; and either
+            ``Lc`` (factored, lower, round-off zeros removed) or ``G``
+            (-H^-1 D^T P^T, nz x neq) and ``PL`` (P / L, neq x neq).
+        """
+        data = {"hinv": self._hinv.copy(), "c": self._c.copy(), "lb": self._lb.copy(),
+                "ub": self._ub.copy(), "L": self.L}
+        if self.variant == "factored":
+            data["Lc"] = self.Lc.copy()
+        else:
+            data["G"], data["PL"] = self._G.copy(), self._PL.copy()
+        return data
 
     def exact_lipschitz(self) -> float:
         """lambda_max(P D H^-1 D^T P^T) of this preconditioner (1 for full/factored)."""
