@@ -2,9 +2,15 @@
 
 The thesis set its diagonal weights experimentally and did not publish them
 (Section 6.2).  The defaults here follow Bryson's rule, Q_ii = 1/x_max^2,
-R_jj = 1/u_max^2, with the largest deviations one accepts near balance:
-2 deg of tilt, 0.5 rad/s of rate, and the drivers' 4 A.  The MPC uses the same
-weights (Section 6.3.1).
+R_jj = 1/u_max^2, with the deviations one accepts near balance: 2 deg of tilt,
+0.5 rad/s of rate, and 1.5 A of current.  The current scale is well below the
+drivers' 4 A so that the routine balancing effort leaves headroom for
+disturbances; with 4 A itself the LQR asks for up to 10 A after a 2 deg offset
+and saturates on every transient.  The choice barely changes the nonlinear
+closed loop (edge settling 0.35 s -> 0.40 s, corner unchanged, same maximum
+tilt) but it reduces the steps on which the MPC's input bounds are active,
+hence its iterations and its error at a given tolerance (see compare/README.md).
+The MPC uses the same weights (Section 6.3.1).
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ from .linearize import LinearModel
 #: Bryson's-rule ranges behind the default weights.
 ANGLE_MAX_RAD = np.deg2rad(2.0)
 RATE_MAX_RAD_S = 0.5
-CURRENT_MAX_A = 4.0
+CURRENT_SCALE_A = 1.5
 
 
 def default_weights(model: LinearModel) -> tuple[np.ndarray, np.ndarray]:
@@ -28,7 +34,7 @@ def default_weights(model: LinearModel) -> tuple[np.ndarray, np.ndarray]:
 
     Angles get 1/(2 deg)^2, angle rates 1/(0.5 rad/s)^2, wheel speeds (if in the
     state) a small 1/(600 rad/s)^2 so that they are regulated slowly, currents
-    1/(4 A)^2.
+    1/(1.5 A)^2.
     """
     q = []
     for name in model.state_names:
@@ -38,7 +44,7 @@ def default_weights(model: LinearModel) -> tuple[np.ndarray, np.ndarray]:
             q.append(1.0 / RATE_MAX_RAD_S**2)
         else:
             q.append(1.0 / ANGLE_MAX_RAD**2)
-    R = np.eye(model.nu) / CURRENT_MAX_A**2
+    R = np.eye(model.nu) / CURRENT_SCALE_A**2
     return np.diag(q), R
 
 

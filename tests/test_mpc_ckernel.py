@@ -103,15 +103,20 @@ def test_c_equals_numpy_explicit_banded(problem, cache_dir):
 
 @needs_cc
 def test_float_kernel_converges_close_to_double(problem, cache_dir):
-    f = CompiledDualGradient(problem, dtype="float", cache_dir=cache_dir)
-    d = CompiledDualGradient(problem, dtype="double", cache_dir=cache_dir)
+    # float32 (the STM32F4's FPU) has a floor near ||Dz - d||_inf ~ 2e-5 on the corner
+    # with the default weights: the triangular solves with L_c (cond ~1e3) amplify its
+    # 6e-8 round-off; at the thesis' 1e-5 it meets the tolerance on 120 of the 125
+    # scenario steps (measured).  At tol 1e-4, 5x above that floor, it must converge
+    # at every step of the closed loop.
+    f = CompiledDualGradient(problem, dtype="float", cache_dir=cache_dir, tol=1e-4)
+    d = CompiledDualGradient(problem, dtype="double", cache_dir=cache_dir, tol=1e-4)
     x = scenario_state(problem)
     for _ in range(40):
         rf, rd = f.solve(x), d.solve(x)
         assert rf.converged
-        # both stop at ||Dz - d|| <= 1e-5, which leaves u0 within ~1e-3 A of the
-        # exact solution (10 kappa tol, test_mpc_reference.py); float vs double
-        # measured <= 1.6e-3 A
+        # both stop at ||Dz - d|| <= 1e-4, which leaves u0 within ~1e-2 A of the exact
+        # solution (10 kappa tol, test_mpc_reference.py); float vs double measured
+        # <= 4e-6 A at this tolerance
         assert np.abs(rf.u0 - rd.u0).max() < 5e-3
         x = problem.A @ x + problem.B @ rd.u0
 

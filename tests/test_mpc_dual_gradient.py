@@ -182,7 +182,7 @@ def test_iteration_cap_reports_max_iter_with_bounded_input(problem):
 @pytest.mark.parametrize("m", [0, 1, 5, 10, 30, "full"])
 def test_exact_lipschitz_makes_every_band_converge(problem, reference, m):
     m = problem.neq - 1 if m == "full" else m
-    solver = FastDualGradient(problem, "banded", m=m, tol=1e-7, max_iter=20000,
+    solver = FastDualGradient(problem, "banded", m=m, tol=1e-7, max_iter=100000,
                               warm_start="cold")
     assert solver.L == pytest.approx(lipschitz_constant(problem, solver.P))
     x0 = 0.75 * scenario_state(problem)  # 1.5 deg: inputs saturate

@@ -167,7 +167,10 @@ def test_state_bounds_are_respected_by_all(model):
     assert score(problem, x0, ref.z).bound_violation < 1e-12
     for name in ("daqp-condensed", "osqp-warm", "proxqp-warm", "dual-gradient",
                  "dual-gradient-factored"):
-        r = get_solver(name, problem).solve(x0)
+        # a COLD solve with active state bounds: the fast method needs ~600 iterations
+        # here (measured), above the thesis' closed-loop cap of 500, so give it 5000
+        options = {"max_iter": 5000} if name.startswith("dual-gradient") else {}
+        r = get_solver(name, problem, **options).solve(x0)
         s = score(problem, x0, r.z)
         assert r.converged
         # OSQP's eps = 1e-6 on scaled residuals: measured 5e-6 bound violation

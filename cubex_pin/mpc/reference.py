@@ -144,7 +144,10 @@ class OSQPWarm:
 
     The equality rows D z = d(x0) enter as l = u = d, the box as identity rows.
     OSQP keeps its last primal/dual iterate (``warm_starting=True``).
-    Defaults eps_abs = eps_rel = 1e-6, polishing off (OSQP's default).
+    Defaults eps_abs = eps_rel = 1e-6, polishing off (OSQP's default), and
+    max_iter = 20000 instead of OSQP's 4000: a cold first solve with active state
+    bounds needs ~4700 iterations here, and a user picking the strongest OSQP
+    setup would not stop it early.
     """
 
     name = "osqp-warm"
@@ -156,7 +159,7 @@ class OSQPWarm:
         modern = int(str(getattr(osqp, "__version__", "1")).split(".")[0]) >= 1
         warm_key = "warm_starting" if modern else "warm_start"
         self.settings = {"eps_abs": 1e-6, "eps_rel": 1e-6, warm_key: True,
-                         "verbose": False, **settings}
+                         "max_iter": 20000, "verbose": False, **settings}
         self._solve_kwargs = {"raise_error": False} if modern else {}
         self._P = sp.triu(sp.csc_matrix(problem.H), format="csc")
         self._A = sp.vstack([problem.D_sparse, sp.eye(problem.nz)], format="csc")

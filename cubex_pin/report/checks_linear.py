@@ -83,5 +83,5 @@ def lqr_section(params: CubeParams) -> Section:
                         "eigenvalues_real": eigs.real.tolist(), "eigenvalues_imag": eigs.imag.tolist()}
     table = Table("Gains (A per rad, A per rad/s) and closed-loop eigenvalues",
                   ["system", "K", "eigenvalues of A − BK"], rows)
-    return Section(title, "Weights by Bryson's rule (2°, 0.5 rad/s, 4 A), see cubex_pin.lqr; "
+    return Section(title, "Weights by Bryson's rule (2°, 0.5 rad/s, 1.5 A), see cubex_pin.lqr; "
                    "the thesis did not publish its weights.", checks, tables=[table], data=data)

@@ -1,0 +1,212 @@
+"""Which solvers ``cubex compare`` knows, builds and skips.
+
+Names are the registry's (:mod:`cubex_pin.mpc.reference`): the fast method
+``dual-gradient`` (numpy, full P), ``dual-gradient-factored``,
+``dual-gradient-c`` (compiled), ``dual-gradient-banded-<m>[:<L>]``, the warm
+``osqp-warm`` / ``proxqp-warm``, the condensed ``daqp-condensed`` /
+``quadprog-condensed`` and ``qpsolvers-<backend>`` for every backend qpsolvers
+knows.  A known solver that cannot be built here (package or compiler missing)
+is *skipped* with the reason recorded; an unknown name is an error.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..errors import CompilerNotFound, ProblemError, SolverError, SolverNotFound
+from ..mpc import available_solvers, describe_solver, get_solver
+from ..mpc.dual_gradient import band, full_preconditioner
+from ..mpc.flops import implementation_flops, thesis_flops_per_iteration
+from ..mpc.problem import MPCProblem
+from ..mpc.reference import QPSolver
+
+#: Solvers of the registry compared by default, in the order of the report.
+REGISTERED = ("dual-gradient", "dual-gradient-factored", "dual-gradient-c", "osqp-warm",
+              "proxqp-warm", "daqp-condensed", "quadprog-condensed")
+#: Also valid names, not compared by default (the judge itself).
+EXTRA_VALID = ("reference",)
+#: The full-P fast method (Algorithm 1 with L = 1) in its three implementations.
+FULL_FAST = ("dual-gradient", "dual-gradient-factored", "dual-gradient-c")
+BANDED = re.compile(r"^dual-gradient-banded-(\d+)(?::([0-9.eE+-]+))?$")
+
+
+def is_fast_method(name: str) -> bool:
+    """True for Algorithm 1 in any form (takes tol, max_iter, warm_start)."""
+    return name in FULL_FAST or BANDED.match(name) is not None
+
+
+def qpsolvers_backends() -> tuple[list[str], list[str]]:
+    """(known, installed) qpsolvers backends; both empty without qpsolvers.
+
+    ``known`` are the backends this qpsolvers version has an interface for
+    (``qpsolvers.solvers.<backend>_solve_problem``), installed or not.
+    """
+    try:
+        import qpsolvers
+        import qpsolvers.solvers as interfaces
+    except ImportError:
+        return [], []
+    suffix = "_solve_problem"
+    known = sorted(n[: -len(suffix)] for n in dir(interfaces) if n.endswith(suffix))
+    installed = list(qpsolvers.available_solvers)
+    return sorted(set(known) | set(installed)), installed
+
+
+def default_solver_names(bands: tuple[int, ...]) -> list[str]:
+    """The "all" set: the registry's solvers, the given bands, installed qpsolvers backends."""
+    _, installed = qpsolvers_backends()
+    return ([*REGISTERED] + [f"dual-gradient-banded-{m}" for m in bands]
+            + [f"qpsolvers-{b}" for b in installed])
+
+
+def valid_name_summary() -> str:
+    """The valid names, for error messages."""
+    known, _ = qpsolvers_backends()
+    backends = f"qpsolvers-<backend> with backend in {{{', '.join(known)}}}" if known \
+        else "qpsolvers-<backend> (pip install qpsolvers)"
+    return ", ".join([*REGISTERED, *EXTRA_VALID, "dual-gradient-banded-<m>[:<L>]", backends])
+
+
+def check_names(names: list[str]) -> list[str]:
+    """Validate solver names (duplicates removed, order kept).
+
+    Raises
+    ------
+    SolverNotFound
+        For a name that is not a known solver (the message lists the valid ones).
+    """
+    known, _ = qpsolvers_backends()
+    out: list[str] = []
+    bad = []
+    for name in names:
+        ok = (name in REGISTERED or name in EXTRA_VALID or BANDED.match(name) is not None
+              or (name.startswith("qpsolvers-") and name[len("qpsolvers-"):] in known))
+        if not ok:
+            bad.append(name)
+        elif name not in out:
+            out.append(name)
+    if bad:
+        raise SolverNotFound(f"unknown solver{'s' if len(bad) > 1 else ''} "
+                             f"{', '.join(repr(b) for b in bad)}; valid names: "
+                             f"{valid_name_summary()}")
+    if not out:
+        raise SolverNotFound(f"no solver given; valid names: {valid_name_summary()}")
+    return out
+
+
+def solver_options(name: str, tol: float, max_iter: int, warm_start: str) -> dict[str, Any]:
+    """Options passed to :func:`get_solver`: the scenario's for the fast method.
+
+    Divergence (possible with a too small given L) is reported as a status, not
+    raised, so one diverged step does not end the run.
+    """
+    if is_fast_method(name):
+        return {"tol": tol, "max_iter": max_iter, "warm_start": warm_start,
+                "on_divergence": "status"}
+    return {}
+
+
+@dataclass(frozen=True)
+class Skipped:
+    """A requested solver that could not be built here, and why."""
+
+    name: str
+    reason: str
+
+
+def build_solvers(names: list[str], problem: MPCProblem, *, tol: float, max_iter: int,
+                  warm_start: str) -> tuple[list[QPSolver], list[Skipped]]:
+    """Build each named solver once; skip (with the reason) those not available.
+
+    Raises
+    ------
+    SolverNotFound
+        For an unknown name (see :func:`check_names`).
+    """
+    built, skipped = [], []
+    for name in check_names(names):
+        try:
+            solver = get_solver(name, problem, **solver_options(name, tol, max_iter, warm_start))
+        except (SolverNotFound, CompilerNotFound, SolverError, ProblemError) as exc:
+            skipped.append(Skipped(name, str(exc)))
+            continue
+        built.append(solver)
+    return built, skipped
+
+
+def describe(name: str) -> str:
+    """One-line description of a valid name."""
+    return describe_solver(name.split(":")[0] if BANDED.match(name) else name)
+
+
+@dataclass(frozen=True)
+class Listing:
+    """One line of ``cubex compare --list-solvers``."""
+
+    name: str
+    description: str
+    available: bool
+    hint: str = ""
+
+
+def list_solvers(problem: MPCProblem, bands: tuple[int, ...]) -> list[Listing]:
+    """Every registered or known solver, with availability and install hint.
+
+    ``problem`` is only used to ask the registry why a solver cannot be built
+    (its :class:`~cubex_pin.errors.SolverNotFound` carries the ``pip install``).
+    """
+    here = set(available_solvers())
+    known, _ = qpsolvers_backends()
+    names = [*REGISTERED, *EXTRA_VALID, *(f"dual-gradient-banded-{m}" for m in bands)]
+    names += [f"qpsolvers-{b}" for b in known]
+    rows = []
+    for name in names:
+        if name in here or BANDED.match(name):
+            rows.append(Listing(name, describe(name), True))
+            continue
+        try:
+            get_solver(name, problem)
+        except (SolverNotFound, CompilerNotFound, SolverError) as exc:
+            rows.append(Listing(name, describe(name), False, str(exc)))
+        else:
+            rows.append(Listing(name, describe(name), True))
+    return rows
+
+
+# ---------------------------------------------------------------------- flops
+def flops_per_iteration(name: str, problem: MPCProblem,
+                        P_full: np.ndarray | None = None) -> dict[str, Any] | None:
+    """Flops per iteration of a fast method: (9.2) and the implementation's count.
+
+    Parameters
+    ----------
+    name : str
+        Solver name; ``None`` is returned for methods without a per-iteration
+        count (the reference solvers).
+    P_full : ndarray, optional
+        The full preconditioner (3.59), if already computed.
+
+    Returns
+    -------
+    dict or None
+        ``thesis_c_m`` (c_m = 4 nnz(P D) + 6 N n of (9.2), the P the method
+        applies), ``implementation`` (what the code executes, sparse count,
+        :func:`~cubex_pin.mpc.flops.implementation_flops`) and ``form``.
+    """
+    if not is_fast_method(name):
+        return None
+    P = full_preconditioner(problem) if P_full is None else P_full
+    match = BANDED.match(name)
+    if match:
+        P = band(P, int(match.group(1)))
+    c_m = thesis_flops_per_iteration(problem, P)
+    if name in ("dual-gradient-factored", "dual-gradient-c"):
+        impl, form = implementation_flops(problem, "factored").total, "factored (Lc solves)"
+    else:
+        impl = implementation_flops(problem, "explicit", P).total
+        form = "explicit (sparse count; numpy multiplies dense arrays)"
+    return {"thesis_c_m": int(c_m), "implementation": int(impl), "form": form}
