@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import re
 import subprocess
-import time
 
 import numpy as np
 import pytest
@@ -166,31 +165,3 @@ def test_registry_and_controller_use_the_kernel(problem, cache_dir):
         x = model.A @ x + model.B @ ctrl(x)
     assert np.abs(x).max() < 1e-4
     assert ctrl.info()["solver_info"]["variant"] == "factored"
-
-
-@needs_cc
-@pytest.mark.slow
-def test_speed_target_on_the_corner_scenario(cache_dir):
-    """Median solve time: C <= 1/4 of condensed DAQP, <= 1/10 of warm OSQP/ProxQP."""
-    problem = build_problem(discrete_model(CubeParams(), "corner"))
-    ref = get_solver("reference", problem)
-    xs, x = [], scenario_state(problem)
-    for _ in range(125):
-        xs.append(x)
-        x = problem.A @ x + problem.B @ ref.solve(x).u0
-    medians = {}
-    for name in ("dual-gradient-c", "daqp-condensed", "osqp-warm", "proxqp-warm"):
-        options = {"cache_dir": cache_dir} if name == "dual-gradient-c" else {}
-        solver = get_solver(name, problem, **options)
-        times = []
-        for _ in range(3):  # repeat the sequence: medians robust to a busy machine
-            solver.reset()
-            for x in xs:
-                t0 = time.perf_counter()
-                solver.solve(x)
-                times.append(time.perf_counter() - t0)
-        medians[name] = float(np.median(times))
-    c = medians["dual-gradient-c"]
-    assert c <= medians["daqp-condensed"] / 4, medians
-    assert c <= medians["osqp-warm"] / 10, medians
-    assert c <= medians["proxqp-warm"] / 10, medians

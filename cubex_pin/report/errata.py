@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..kane import PRINTED_VARIANT, EdgeModel, KaneCube, KaneVariant, kane_matrix_form_model
+from ..kane import PRINTED_VARIANT, EdgeModel, KaneVariant, kane_matrix_form_model
 from ..kinematics import Q_inverse, equilibrium_euler, euler_from_rotation
 from ..linearize import analytic_model, pinocchio_model_linear
 from .checks_model import ModelContext, pinocchio_euler_accelerations
