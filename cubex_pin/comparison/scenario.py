@@ -67,15 +67,18 @@ def _defaults(system: str) -> dict[str, Any]:
         "description": (
             f"Section 9.3.1 on the discrete linear model (Appendix B): 2 s from {offset} at "
             f"rest, 125 steps of Ts = 16 ms, N = 30, tol 1e-5; plus 20 seeded random "
-            f"initial states (angles within 3 deg, rates within 0.3 rad/s), 25 steps each. "
+            f"initial states (angles within 2.5 deg, rates within 0.1 rad/s, kept if the "
+            f"reference recovers them within 2 s), 20 steps each. "
             f"The closed loop is driven by the reference solver so every solver sees the "
             f"same QP sequence."),
         "mpc": {"N": 30, "Ts_s": 0.016, "tol": 1e-5, "max_iter": 500,
                 "warm_start": "previous"},
         "closed_loop": {"steps": 125, "x0_angles_deg": x0_angles,
                         "x0_rates_rad_s": [0.0] * n_angles},
-        "random": {"count": 20, "seed": 2017, "steps": 25, "angle_max_deg": 3.0,
-                   "rate_max_rad_s": 0.3},
+        # with |i| <= 4 A the edge cannot recover from ~3 deg at rest: the ranges keep
+        # most draws recoverable, the rest are rejected (sequences.random_initial_states)
+        "random": {"count": 20, "seed": 2017, "steps": 20, "angle_max_deg": 2.5,
+                   "rate_max_rad_s": 0.1},
         "timing": {"repeats": 5},
         # bands: the thesis' m values that bracket its tables (Tables 9.1, 9.2)
         "solvers": {"names": "all",
