@@ -197,3 +197,55 @@ def linear_evidence(ctx: ModelContext) -> dict[str, float]:
         out[f"{system}_A_rel"] = float(np.max(np.abs(printed.A - ref.A)) / np.max(np.abs(ref.A)))
         out[f"{system}_B_rel"] = float(np.max(np.abs(printed.B - ref.B)) / np.max(np.abs(ref.B)))
     return out
+
+
+def mpc_errata(params) -> list[Erratum]:
+    """Errata of Algorithm 1, (3.59) and Tables 9.1/9.2, with evidence."""
+    from ..linearize import discrete_model
+    from ..mpc import FastDualGradient, build_problem, full_preconditioner, lipschitz_constant
+    from ..mpc.flops import THESIS_TABLE_9_1, THESIS_TABLE_9_2, theta
+
+    out = [Erratum(
+        "Algorithm 1, line 12",
+        "while Δd < tol AND i ≤ Iteration limit do",
+        "while Δd > tol AND i ≤ Iteration limit do",
+        "line 5 sets Δd ← ∞, so the printed condition is false at once and the loop body never "
+        "runs; the thesis' own code (Appendix B) iterates until norm(D*w − d, Inf) <= 1e-5.",
+        "none on the thesis' results; an implementation taken from the listing would return "
+        "the warm start unchanged.")]
+    problem = build_problem(discrete_model(params, "corner"))
+    upper = full_preconditioner(problem, convention="matlab-upper")
+    L_needed = lipschitz_constant(problem, upper)
+    x0 = np.zeros(problem.nx)
+    x0[1] = x0[2] = np.deg2rad(2.0)
+    run = FastDualGradient(problem, "custom", P=upper, L=1.0, warm_start="cold",
+                           on_divergence="status").solve(x0)
+    out.append(Erratum(
+        "(3.59) with Matlab's chol()",
+        "P = R⁻¹ = [chol(DH⁻¹Dᵀ)]⁻¹, chol() being the Matlab function, with L = 1",
+        "P = R⁻¹ with the LOWER factor R Rᵀ = DH⁻¹Dᵀ (as the text says), i.e. "
+        "inv(chol(DH⁻¹Dᵀ))ᵀ with Matlab's upper chol(); only then P D H⁻¹ Dᵀ Pᵀ = I and L = 1",
+        f"with Matlab's upper factor, P D H⁻¹ Dᵀ Pᵀ ≠ I: the corner problem would need "
+        f"L = {L_needed:.1f}, and with L = 1 the iteration {run.status} after "
+        f"{run.iterations} iterations from a 2° offset. The flop counts c_m of Tables 9.1/9.2 "
+        "are reproduced exactly only by the lower factor, so the thesis evidently used it.",
+        "an implementation following the formula literally in Matlab diverges."))
+    mismatches = []  # (table, m, printed theta, theta from the printed c_m and i_avg)
+    for label, table in (("9.1", THESIS_TABLE_9_1), ("9.2", THESIS_TABLE_9_2)):
+        _, i_full, c_full, _ = table[None]
+        for m, (_, i_avg, c_m, theta_printed) in table.items():
+            if m is None:
+                continue
+            computed = theta(c_m, i_avg, c_full, i_avg_full=i_full)
+            if abs(round(computed, 2) - theta_printed) > 0.0051:
+                mismatches.append((label, m, theta_printed, computed))
+    if mismatches:
+        out.append(Erratum(
+            "Tables 9.1, 9.2 (θ_m column)",
+            "; ".join(f"Table {t}, m = {m}: θ = {p}" for t, m, p, _ in mismatches),
+            "; ".join(f"Table {t}, m = {m}: θ = {c:.2f}" for t, m, _, c in mismatches),
+            "θ_m recomputed by (9.1) from the same rows' printed c_m and i_avg: "
+            + "; ".join(f"Table {t}, m = {m}: {c:.3f}" for t, m, _, c in mismatches)
+            + ". Every other row agrees to the printed two decimals.",
+            "none on the conclusions."))
+    return out

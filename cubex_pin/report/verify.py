@@ -10,7 +10,7 @@ from pathlib import Path
 from ..params import FIELDS, CubeParams
 from .checks_linear import linear_section, lqr_section
 from .checks_model import ModelContext, model_sections
-from .errata import model_errata
+from .errata import model_errata, mpc_errata
 from .figures import corner_spin_figure, edge_fall_figure, gyroscopic_figure
 from .html import render_html
 from .model import Report, Section
@@ -61,7 +61,7 @@ def build_report(params: CubeParams, n_states: int = 300, seed: int = 2017,
         sections += module.report_sections(params)
     return Report(params=params.to_dict(), param_table=param_table(params),
                   warnings=params.consistency_warnings(), sections=sections,
-                  errata=model_errata(ctx), versions=_versions())
+                  errata=model_errata(ctx) + mpc_errata(params), versions=_versions())
 
 
 def write_report(report: Report, out_dir: str | Path) -> tuple[Path, Path]:

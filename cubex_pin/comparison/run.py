@@ -1,0 +1,331 @@
+"""The comparison engine: accuracy pass, interleaved timing, banding study.
+
+:func:`run_comparison` builds the problem of a scenario, the reference-driven
+QP sequences (:mod:`.sequences`), then
+
+1. *accuracy pass*: each solver in turn solves every sequence in order (warm
+   starts carry across the steps of a sequence, :meth:`reset` between
+   sequences); every answer is judged by the shared
+   :func:`~cubex_pin.mpc.problem.score` and against the reference;
+2. *timing*: ``repeats`` passes over the same sequences with the solvers
+   interleaved: at each step every solver solves the same QP, in an order that
+   rotates from step to step, so load drift on the machine affects all alike.
+   Each ``solve()`` call is timed with :func:`time.perf_counter` (what a user
+   of the solver sees); the solver's own clock (``SolveResult.solve_time_s``)
+   is kept beside it.  The garbage collector is paused during a pass (as
+   :mod:`timeit` does);
+3. the banding study of Tables 9.1/9.2 (:mod:`.tables`).
+
+Library code does not print: progress goes to the ``progress(message,
+fraction)`` callback.
+"""
+
+from __future__ import annotations
+
+import gc
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from ..errors import CompilerNotFound, SolverError, SolverNotFound
+from ..linearize import discrete_model
+from ..mpc import build_problem, get_solver
+from ..mpc.dual_gradient import full_preconditioner
+from ..mpc.problem import CONVERGED, FAILED, MPCProblem, score
+from ..mpc.reference import QPSolver
+from ..params import CubeParams
+from .scenario import CompareScenario
+from .sequences import (CHECK_OPTIONS, QPSequence, ReferenceCheck, build_sequences,
+                        check_reference, objective_gap)
+from .solvers import Skipped, build_solvers, default_solver_names, describe, flops_per_iteration
+from .tables import BandingStudy, banding_study
+
+#: progress(message, fraction of the whole run in [0, 1])
+Progress = Callable[[str, float], None]
+
+# share of the run's work per phase, for the progress fraction (rough, measured)
+_PHASES = {"setup": 0.02, "accuracy": 0.15, "timing": 0.78, "tables": 0.05}
+
+
+def _no_progress(message: str, fraction: float) -> None:
+    """Default callback: nothing."""
+
+
+@dataclass
+class SolverMeasurement:
+    """Raw per-step data of one solver over all sequences (concatenated in order).
+
+    Attributes
+    ----------
+    name, description : str
+    info : dict
+        The solver's settings (``info()``).
+    flops : dict or None
+        :func:`~cubex_pin.comparison.solvers.flops_per_iteration`.
+    status : ndarray of str, shape (steps,)
+        SolveResult status in the accuracy pass.
+    iterations : ndarray of int, shape (steps,)
+        Reported iterations (-1 where the solver does not report them).
+    u0_error_A : ndarray, shape (steps,)
+        max |u0 - u0*| per step (A).
+    eq_residual, bound_violation, objective_gap : ndarray, shape (steps,)
+        From :func:`~cubex_pin.mpc.problem.score`; gap relative to max(|J*|, 1).
+    wall_time_s : ndarray, shape (repeats, steps)
+        perf_counter around each solve() call in the timing passes (s).
+    solver_time_s : ndarray, shape (repeats, steps)
+        The solver's own ``solve_time_s`` in the same calls (s).
+    timing_mismatches : int
+        Timing-pass solves whose iteration count differed from the accuracy
+        pass (0 for deterministic solvers: the timed runs are the judged runs).
+    """
+
+    name: str
+    description: str
+    info: dict[str, Any]
+    flops: dict[str, Any] | None
+    status: np.ndarray
+    iterations: np.ndarray
+    u0_error_A: np.ndarray
+    eq_residual: np.ndarray
+    bound_violation: np.ndarray
+    objective_gap: np.ndarray
+    wall_time_s: np.ndarray
+    solver_time_s: np.ndarray
+    timing_mismatches: int = 0
+
+
+@dataclass
+class ComparisonRun:
+    """Everything a comparison produced (raw; :mod:`.metrics` summarizes).
+
+    Attributes
+    ----------
+    scenario : CompareScenario
+    problem : MPCProblem
+    sequences : list of QPSequence
+        First the thesis' 9.3.1 closed loop, then the random starts.
+    rejected_random_draws : int
+    reference_check : ReferenceCheck
+    measurements : list of SolverMeasurement
+        In the order the solvers were given.
+    skipped : list of Skipped
+    banding : BandingStudy or None
+    P_full : ndarray
+        The full preconditioner (3.59) (for the heat map).
+    durations_s : dict of str to float
+        Wall time of each phase.
+    """
+
+    scenario: CompareScenario
+    problem: MPCProblem
+    sequences: list[QPSequence]
+    rejected_random_draws: int
+    reference_check: ReferenceCheck
+    measurements: list[SolverMeasurement]
+    skipped: list[Skipped]
+    banding: BandingStudy | None
+    P_full: np.ndarray
+    durations_s: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def steps(self) -> int:
+        """Total QPs per solver per pass."""
+        return sum(s.steps for s in self.sequences)
+
+
+def build_comparison_problem(scenario: CompareScenario,
+                             params: CubeParams | None = None) -> MPCProblem:
+    """The QP (3.54) of a scenario: default weights (Bryson's rule), |i| <= 4 A."""
+    model = discrete_model(params or CubeParams(), scenario.system, Ts=scenario.Ts_s)
+    return build_problem(model, N=scenario.N)
+
+
+def _accuracy_pass(solver: QPSolver, problem: MPCProblem, sequences: list[QPSequence]
+                   ) -> tuple[np.ndarray, ...]:
+    total = sum(s.steps for s in sequences)
+    status = np.empty(total, dtype=object)
+    iters = np.full(total, -1, dtype=int)
+    du, res, viol, gap = (np.full(total, np.inf) for _ in range(4))
+    i = 0
+    for seq in sequences:
+        solver.reset()
+        for k in range(seq.steps):
+            x0 = seq.x0[k]
+            try:
+                result = solver.solve(x0)
+            except SolverError as exc:  # a solver's own failure: judged as failed
+                status[i] = f"{FAILED}: {exc}"
+                i += 1
+                continue
+            s = score(problem, x0, result.z)
+            status[i], iters[i] = result.status, result.iterations
+            du[i] = float(np.abs(result.u0 - seq.u0_ref[k]).max()) \
+                if np.all(np.isfinite(result.u0)) else np.inf
+            res[i], viol[i] = s.eq_residual, s.bound_violation
+            gap[i] = float(objective_gap(s.objective, seq.objective_ref[k]))
+            i += 1
+    return status, iters, du, res, viol, gap
+
+
+def _timing_passes(solvers: list[QPSolver], sequences: list[QPSequence], repeats: int,
+                   reference_iterations: list[np.ndarray], report: Callable[[int], None]
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    n, total = len(solvers), sum(s.steps for s in sequences)
+    wall = np.full((n, repeats, total), np.nan)
+    own = np.full((n, repeats, total), np.nan)
+    mismatches = np.zeros(n, dtype=int)
+    clock = time.perf_counter
+    rotation = 0
+    gc_was_enabled = gc.isenabled()
+    try:
+        for rep in range(repeats):
+            gc.collect()
+            gc.disable()
+            i = 0
+            for seq in sequences:
+                for solver in solvers:
+                    solver.reset()
+                for k in range(seq.steps):
+                    x0 = seq.x0[k]
+                    for j in range(n):
+                        idx = (j + rotation) % n  # rotating order: no solver always first
+                        solver = solvers[idx]
+                        try:
+                            start = clock()
+                            result = solver.solve(x0)
+                            wall[idx, rep, i] = clock() - start
+                        except SolverError:
+                            continue  # failed in the accuracy pass too; not timed
+                        own[idx, rep, i] = result.solve_time_s
+                        if result.iterations != reference_iterations[idx][i]:
+                            mismatches[idx] += 1
+                    rotation += 1
+                    i += 1
+            if gc_was_enabled:
+                gc.enable()
+            report(rep + 1)
+    finally:
+        if gc_was_enabled:
+            gc.enable()
+    return wall, own, mismatches
+
+
+def run_comparison(scenario: CompareScenario, params: CubeParams | None = None,
+                   solver_names: list[str] | None = None, *, tables: bool = True,
+                   progress: Progress | None = None) -> ComparisonRun:
+    """Run a scenario: sequences, accuracy pass, interleaved timing, banding study.
+
+    Parameters
+    ----------
+    scenario : CompareScenario
+    params : CubeParams, optional
+        Cube parameters (default: the thesis').
+    solver_names : list of str, optional
+        Solvers to compare; default the scenario's (``"all"``:
+        :func:`~cubex_pin.comparison.solvers.default_solver_names` with its bands).
+    tables : bool
+        Also run the banding study of Tables 9.1/9.2.
+    progress : callable, optional
+        ``progress(message, fraction)``, called between steps of the run.
+
+    Returns
+    -------
+    ComparisonRun
+
+    Raises
+    ------
+    SolverNotFound
+        For an unknown solver name, or a reference solver that cannot be built.
+    SolverError
+        If the reference fails on a step, or no solver can be built.
+    """
+    report = progress or _no_progress
+    durations: dict[str, float] = {}
+    t0 = time.perf_counter()
+    problem = build_comparison_problem(scenario, params)
+    names = list(solver_names) if solver_names else (
+        list(scenario.solver_names) if scenario.solver_names
+        else default_solver_names(scenario.bands))
+    solvers, skipped = build_solvers(names, problem, tol=scenario.tol,
+                                     max_iter=scenario.max_iter,
+                                     warm_start=scenario.warm_start)
+    for s in skipped:
+        report(f"skipping {s.name}: {s.reason}", 0.0)
+    if not solvers:
+        raise SolverError("none of the requested solvers can be built here: " +
+                          "; ".join(f"{s.name}: {s.reason}" for s in skipped))
+
+    report(f"reference closed loops ({scenario.reference})", 0.0)
+    reference = get_solver(scenario.reference, problem)
+    sequences, rejected = build_sequences(problem, reference, scenario)
+    check = _reference_check(problem, sequences, scenario)
+    P_full = full_preconditioner(problem)
+    durations["setup"] = time.perf_counter() - t0
+
+    t1 = time.perf_counter()
+    done = _PHASES["setup"]
+    raw = []
+    for j, solver in enumerate(solvers):
+        report(f"accuracy [{j + 1}/{len(solvers)}] {solver.name}",
+               done + _PHASES["accuracy"] * j / len(solvers))
+        raw.append(_accuracy_pass(solver, problem, sequences))
+    durations["accuracy"] = time.perf_counter() - t1
+    done += _PHASES["accuracy"]
+
+    t2 = time.perf_counter()
+    total = sum(s.steps for s in sequences)
+    report(f"timing: {scenario.repeats} repeats x {total} QPs x {len(solvers)} solvers "
+           "(interleaved)", done)
+
+    def timing_report(rep: int) -> None:
+        report(f"timing repeat {rep}/{scenario.repeats} done",
+               done + _PHASES["timing"] * rep / scenario.repeats)
+
+    wall, own, mismatches = _timing_passes(solvers, sequences, scenario.repeats,
+                                           [r[1] for r in raw], timing_report)
+    durations["timing"] = time.perf_counter() - t2
+    done += _PHASES["timing"]
+
+    measurements = []
+    for j, solver in enumerate(solvers):
+        status, iters, du, res, viol, gap = raw[j]
+        measurements.append(SolverMeasurement(
+            name=solver.name, description=describe(solver.name), info=solver.info(),
+            flops=flops_per_iteration(solver.name, problem, P_full), status=status,
+            iterations=iters, u0_error_A=du, eq_residual=res, bound_violation=viol,
+            objective_gap=gap, wall_time_s=wall[j], solver_time_s=own[j],
+            timing_mismatches=int(mismatches[j])))
+
+    banding = None
+    if tables:
+        t3 = time.perf_counter()
+
+        def table_report(message: str, fraction: float) -> None:
+            report(message, done + _PHASES["tables"] * fraction)
+
+        banding = banding_study(problem, sequences[0].x0, scenario, P_full,
+                                progress=table_report)
+        durations["tables"] = time.perf_counter() - t3
+    durations["total"] = time.perf_counter() - t0
+    report("done", 1.0)
+    return ComparisonRun(scenario, problem, sequences, rejected, check, measurements, skipped,
+                         banding, P_full, durations)
+
+
+def _reference_check(problem: MPCProblem, sequences: list[QPSequence],
+                     scenario: CompareScenario) -> ReferenceCheck:
+    name = scenario.check_solver
+    if not name:
+        return check_reference(problem, sequences, None, scenario.check_tolerance_A,
+                               "no check solver in the scenario")
+    try:
+        checker = get_solver(name, problem, **CHECK_OPTIONS.get(name, {}))
+    except (SolverNotFound, CompilerNotFound) as exc:
+        return check_reference(problem, sequences, None, scenario.check_tolerance_A, str(exc))
+    return check_reference(problem, sequences, checker, scenario.check_tolerance_A)
+
+
+__all__ = ["Progress", "SolverMeasurement", "ComparisonRun", "build_comparison_problem",
+           "run_comparison", "CONVERGED"]
