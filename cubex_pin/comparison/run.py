@@ -33,7 +33,7 @@ from ..errors import CompilerNotFound, SolverError, SolverNotFound
 from ..linearize import discrete_model
 from ..mpc import build_problem, get_solver
 from ..mpc.dual_gradient import full_preconditioner
-from ..mpc.problem import CONVERGED, FAILED, MPCProblem, score
+from ..mpc.problem import FAILED, MPCProblem, score
 from ..mpc.reference import QPSolver
 from ..params import CubeParams
 from .scenario import CompareScenario
@@ -328,4 +328,4 @@ def _reference_check(problem: MPCProblem, sequences: list[QPSequence],
 
 
 __all__ = ["Progress", "SolverMeasurement", "ComparisonRun", "build_comparison_problem",
-           "run_comparison", "CONVERGED"]
+           "run_comparison"]

@@ -47,8 +47,12 @@ def _check_rows(checks: list[Check]) -> str:
             "<th>max rel error</th><th>tolerance</th><th></th></tr>" + "".join(rows) + "</table>")
 
 
+def _anchor(title: str) -> str:
+    return "".join(ch if ch.isalnum() else "-" for ch in title.lower()).strip("-")
+
+
 def _section(section: Section) -> str:
-    parts = [f"<h2>{_e(section.title)}</h2>"]
+    parts = [f"<h2 id=\"{_anchor(section.title)}\">{_e(section.title)}</h2>"]
     if section.intro:
         parts.append(f"<p>{_e(section.intro)}</p>")
     if section.checks:
@@ -81,6 +85,10 @@ def render_html(report: Report) -> str:
              f"<p class=\"banner {verdict}\">{n_pass} of {len(checks)} checks pass"
              f"{'' if report.passed else ' — see the failing rows'}; {len(report.errata)} errata "
              f"listed; {len(report.warnings)} warnings.</p>"]
+    toc = [("Parameters", "parameters")] + [(s.title, _anchor(s.title)) for s in report.sections]
+    toc.append(("Errata", "errata"))
+    parts.append("<p class=small>Contents: " + " · ".join(
+        f"<a href=\"#{a}\">{_e(t)}</a>" for t, a in toc) + "</p>")
     if report.warnings:
         parts.append("<h2>Warnings</h2>" + "".join(f"<div class=warn>{_e(w)}</div>"
                                                    for w in report.warnings))
@@ -90,14 +98,14 @@ def render_html(report: Report) -> str:
         rows.append(f"<tr{cls}><td><code>{_e(row['name'])}</code></td><td class=num>"
                     f"{_e(row['value'])}</td><td>{_e(row['unit'])}</td><td>{_e(row['description'])}"
                     f"</td><td class=small>{_e(row['source'])}</td></tr>")
-    parts.append("<h2>Parameters</h2><p class=small>Highlighted rows differ from the thesis "
+    parts.append("<h2 id=parameters>Parameters</h2><p class=small>Highlighted rows differ from the thesis "
                  "defaults.</p><table><tr><th>key</th><th>value</th><th>unit</th><th>meaning</th>"
                  "<th>source</th></tr>" + "".join(rows) + "</table>")
     parts.extend(_section(s) for s in report.sections)
     errata_rows = "".join(
         f"<tr><td>{_e(e.equation)}</td><td>{_e(e.printed)}</td><td>{_e(e.correct)}</td>"
         f"<td>{_e(e.evidence)}</td><td class=small>{_e(e.effect)}</td></tr>" for e in report.errata)
-    parts.append("<h2>Errata</h2><p>Printed equations that the cross-checks show to be wrong. The "
+    parts.append("<h2 id=errata>Errata</h2><p>Printed equations that the cross-checks show to be wrong. The "
                  "package implements the correct form and keeps the printed one for comparison "
                  "(<code>form=\"printed\"</code>).</p><table><tr><th>equation</th><th>printed</th>"
                  "<th>correct</th><th>evidence</th><th>effect</th></tr>" + errata_rows + "</table>")
