@@ -8,8 +8,11 @@ QP sequences (:mod:`.sequences`), then
    sequences); every answer is judged by the shared
    :func:`~cubex_pin.mpc.problem.score` and against the reference;
 2. *timing*: ``repeats`` passes over the same sequences with the solvers
-   interleaved: at each step every solver solves the same QP, in an order that
-   rotates from step to step, so load drift on the machine affects all alike.
+   interleaved, in an order that rotates, so load drift on the machine affects
+   all alike: by sequence (default: each solver solves a whole sequence in
+   turn) or by step (every solver at every step; then each one's time also
+   pays for refilling the caches the others evicted, which depends on the set
+   of solvers).
    Each ``solve()`` call is timed with :func:`time.perf_counter` (what a user
    of the solver sees); the solver's own clock (``SolveResult.solve_time_s``)
    is kept beside it.  The garbage collector is paused during a pass (as
@@ -73,7 +76,8 @@ class SolverMeasurement:
     eq_residual, bound_violation, objective_gap : ndarray, shape (steps,)
         From :func:`~cubex_pin.mpc.problem.score`; gap relative to max(|J*|, 1).
     wall_time_s : ndarray, shape (repeats, steps)
-        perf_counter around each solve() call in the timing passes (s).
+        perf_counter around each solve() call in the timing passes (s); fewer
+        rows for a slow solver (scenario ``slow_repeats``).
     solver_time_s : ndarray, shape (repeats, steps)
         The solver's own ``solve_time_s`` in the same calls (s).
     timing_mismatches : int
@@ -148,13 +152,16 @@ def _accuracy_pass(solver: QPSolver, problem: MPCProblem, sequences: list[QPSequ
     status = np.empty(total, dtype=object)
     iters = np.full(total, -1, dtype=int)
     du, res, viol, gap = (np.full(total, np.inf) for _ in range(4))
+    wall = np.full(total, np.nan)
     i = 0
     for seq in sequences:
         solver.reset()
         for k in range(seq.steps):
             x0 = seq.x0[k]
             try:
+                start = time.perf_counter()
                 result = solver.solve(x0)
+                wall[i] = time.perf_counter() - start
             except SolverError as exc:  # a solver's own failure: judged as failed
                 status[i] = f"{FAILED}: {exc}"
                 i += 1
@@ -166,43 +173,61 @@ def _accuracy_pass(solver: QPSolver, problem: MPCProblem, sequences: list[QPSequ
             res[i], viol[i] = s.eq_residual, s.bound_violation
             gap[i] = float(objective_gap(s.objective, seq.objective_ref[k]))
             i += 1
-    return status, iters, du, res, viol, gap
+    return status, iters, du, res, viol, gap, wall
 
 
-def _timing_passes(solvers: list[QPSolver], sequences: list[QPSequence], repeats: int,
-                   reference_iterations: list[np.ndarray], report: Callable[[int], None]
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    n, total = len(solvers), sum(s.steps for s in sequences)
-    wall = np.full((n, repeats, total), np.nan)
-    own = np.full((n, repeats, total), np.nan)
+def _timing_passes(solvers: list[QPSolver], sequences: list[QPSequence],
+                   repeats: list[int], interleave: str, reference_iterations: list[np.ndarray],
+                   report: Callable[[int], None]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Time every solve() of every solver ``repeats[j]`` times, solvers interleaved.
+
+    ``interleave="sequence"``: per repeat and sequence, each solver solves the
+    whole sequence in turn (order rotating from sequence to sequence);
+    ``"step"``: at each step every solver solves that step's QP (order rotating
+    from step to step).  Warm starts are reset at the start of each sequence.
+    """
+    n, total, n_rep = len(solvers), sum(s.steps for s in sequences), max(repeats)
+    wall = np.full((n, n_rep, total), np.nan)
+    own = np.full((n, n_rep, total), np.nan)
     mismatches = np.zeros(n, dtype=int)
     clock = time.perf_counter
+
+    def timed(idx: int, rep: int, i: int, x0: np.ndarray) -> None:
+        solver = solvers[idx]
+        try:
+            start = clock()
+            result = solver.solve(x0)
+            wall[idx, rep, i] = clock() - start
+        except SolverError:
+            return  # failed in the accuracy pass too; not timed
+        own[idx, rep, i] = result.solve_time_s
+        if result.iterations != reference_iterations[idx][i]:
+            mismatches[idx] += 1
+
     rotation = 0
     gc_was_enabled = gc.isenabled()
     try:
-        for rep in range(repeats):
+        for rep in range(n_rep):
+            active = [j for j in range(n) if rep < repeats[j]]
             gc.collect()
             gc.disable()
-            i = 0
+            first = 0  # index of the sequence's first QP in the concatenated arrays
             for seq in sequences:
-                for solver in solvers:
-                    solver.reset()
-                for k in range(seq.steps):
-                    x0 = seq.x0[k]
-                    for j in range(n):
-                        idx = (j + rotation) % n  # rotating order: no solver always first
-                        solver = solvers[idx]
-                        try:
-                            start = clock()
-                            result = solver.solve(x0)
-                            wall[idx, rep, i] = clock() - start
-                        except SolverError:
-                            continue  # failed in the accuracy pass too; not timed
-                        own[idx, rep, i] = result.solve_time_s
-                        if result.iterations != reference_iterations[idx][i]:
-                            mismatches[idx] += 1
+                for j in active:
+                    solvers[j].reset()
+                na = len(active)
+                if interleave == "sequence":
+                    for j in range(na):
+                        idx = active[(j + rotation) % na]  # rotating: no solver always first
+                        for k in range(seq.steps):
+                            timed(idx, rep, first + k, seq.x0[k])
                     rotation += 1
-                    i += 1
+                else:
+                    for k in range(seq.steps):
+                        for j in range(na):
+                            timed(active[(j + rotation) % na], rep, first + k, seq.x0[k])
+                        rotation += 1
+                first += seq.steps
             if gc_was_enabled:
                 gc.enable()
             report(rep + 1)
@@ -276,27 +301,36 @@ def run_comparison(scenario: CompareScenario, params: CubeParams | None = None,
 
     t2 = time.perf_counter()
     total = sum(s.steps for s in sequences)
+    repeats = [scenario.repeats if not np.nanmedian(r[6]) > scenario.slow_threshold_s
+               else min(scenario.slow_repeats, scenario.repeats) for r in raw]
+    slow = [s.name for s, n in zip(solvers, repeats) if n < scenario.repeats]
     report(f"timing: {scenario.repeats} repeats x {total} QPs x {len(solvers)} solvers "
-           "(interleaved)", done)
+           f"(interleaved by {scenario.interleave}"
+           + (f"; {scenario.slow_repeats} repeats for the slow {', '.join(slow)}" if slow
+              else "") + ")", done)
 
     def timing_report(rep: int) -> None:
-        report(f"timing repeat {rep}/{scenario.repeats} done",
-               done + _PHASES["timing"] * rep / scenario.repeats)
+        # slow solvers run in the first repeats only: weight the repeats by their work
+        work = np.array([sum(np.nansum(r[6]) for r, n in zip(raw, repeats) if q < n)
+                         for q in range(max(repeats))])
+        report(f"timing repeat {rep}/{max(repeats)} done",
+               done + _PHASES["timing"] * float(work[:rep].sum() / work.sum()))
 
-    wall, own, mismatches = _timing_passes(solvers, sequences, scenario.repeats,
-                                           [r[1] for r in raw], timing_report)
+    wall, own, mismatches = _timing_passes(solvers, sequences, repeats,
+                                           scenario.interleave, [r[1] for r in raw],
+                                           timing_report)
     durations["timing"] = time.perf_counter() - t2
     done += _PHASES["timing"]
 
     measurements = []
     for j, solver in enumerate(solvers):
-        status, iters, du, res, viol, gap = raw[j]
+        status, iters, du, res, viol, gap, _ = raw[j]
         measurements.append(SolverMeasurement(
             name=solver.name, description=describe(solver.name), info=solver.info(),
             flops=flops_per_iteration(solver.name, problem, P_full), status=status,
             iterations=iters, u0_error_A=du, eq_residual=res, bound_violation=viol,
-            objective_gap=gap, wall_time_s=wall[j], solver_time_s=own[j],
-            timing_mismatches=int(mismatches[j])))
+            objective_gap=gap, wall_time_s=wall[j, :repeats[j]],
+            solver_time_s=own[j, :repeats[j]], timing_mismatches=int(mismatches[j])))
 
     banding = None
     if tables:

@@ -13,7 +13,7 @@ the banding trade-off.  The format is one TOML file per system::
     [mpc]            N, Ts_s, tol, max_iter, warm_start
     [closed_loop]    steps, x0_angles_deg, x0_rates_rad_s       (Section 9.3.1)
     [random]         count, seed, steps, angle_max_deg, rate_max_rad_s
-    [timing]         repeats
+    [timing]         repeats, interleave, slow_repeats, slow_threshold_s
     [solvers]        names ("all" or a list), bands
     [success]        max_primal_residual, max_bound_violation
     [reference]      solver, check_solver, check_tolerance_A
@@ -34,6 +34,7 @@ import copy
 import difflib
 import math
 import sys
+import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -47,6 +48,7 @@ else:  # pragma: no cover - Python 3.10
 
 SYSTEMS = ("edge", "corner")
 WARM_STARTS = ("previous", "shift", "cold")
+INTERLEAVE = ("sequence", "step")
 
 
 class ScenarioError(ParameterError):
@@ -79,7 +81,16 @@ def _defaults(system: str) -> dict[str, Any]:
         # most draws recoverable, the rest are rejected (sequences.random_initial_states)
         "random": {"count": 20, "seed": 2017, "steps": 20, "angle_max_deg": 2.5,
                    "rate_max_rad_s": 0.1},
-        "timing": {"repeats": 5},
+        # "sequence": per repeat and sequence, each solver solves the whole sequence, the
+        # solver order rotating; "step": every solver at every step (rotating). In "step"
+        # each solver's time includes refilling the caches the others evicted, so it
+        # depends on which solvers are in the set (measured: dual-gradient-c 5.8 us alone,
+        # 22 us beside qpsolvers-scs/quadprog on the edge); "sequence" does not.
+        # solvers slower than slow_threshold_s per QP (median of the accuracy pass) are
+        # timed slow_repeats times only: their relative timing noise is small, and they
+        # would otherwise dominate the run time (qpsolvers-quadprog: 36 ms per corner QP)
+        "timing": {"repeats": 5, "interleave": "sequence", "slow_repeats": 2,
+                   "slow_threshold_s": 0.002},
         # bands: the thesis' m values that bracket its tables (Tables 9.1, 9.2)
         "solvers": {"names": "all",
                     "bands": [0, 10, 30] if system == "edge" else [0, 30, 90]},
@@ -134,6 +145,9 @@ _SCHEMA: dict[tuple[str | None, str], tuple[str, Any, str]] = {
     ("random", "angle_max_deg"): ("float", lambda v: 0 <= v <= 30, "0 <= deg <= 30"),
     ("random", "rate_max_rad_s"): ("float", lambda v: 0 <= v <= 20, "0 <= rad/s <= 20"),
     ("timing", "repeats"): ("int", lambda v: 1 <= v <= 1000, "an integer 1 <= repeats <= 1000"),
+    ("timing", "interleave"): ("str", lambda v: v in INTERLEAVE, "'sequence' or 'step'"),
+    ("timing", "slow_repeats"): ("int", lambda v: 1 <= v <= 1000, "an integer >= 1"),
+    ("timing", "slow_threshold_s"): ("float", _positive, "a time > 0 (s)"),
     ("solvers", "names"): ("names", None, "\"all\" or a list of solver names"),
     ("solvers", "bands"): ("ints", lambda v: all(m >= 0 for m in v), "bandwidths m >= 0"),
     ("success", "max_primal_residual"): ("float", _positive, "a bound > 0"),
@@ -228,6 +242,13 @@ class CompareScenario:
         Uniform ranges of the random angles (deg) and rates (rad/s).
     repeats : int
         Timing repeats of the whole QP sequence.
+    interleave : str
+        "sequence" (each solver solves a whole sequence in turn, order rotating)
+        or "step" (every solver at every step, order rotating).
+    slow_repeats : int
+        Repeats (at most ``repeats``) of a solver whose median time per QP in the
+        accuracy pass exceeds ``slow_threshold_s`` (s).
+    slow_threshold_s : float
     solver_names : tuple of str or None
         The solvers to compare; ``None`` for all (:func:`default_solver_names`).
     bands : tuple of int
@@ -263,6 +284,9 @@ class CompareScenario:
     random_angle_max_deg: float
     random_rate_max_rad_s: float
     repeats: int
+    interleave: str
+    slow_repeats: int
+    slow_threshold_s: float
     solver_names: tuple[str, ...] | None
     bands: tuple[int, ...]
     max_primal_residual: float
@@ -291,7 +315,9 @@ class CompareScenario:
                        "steps": self.random_steps,
                        "angle_max_deg": self.random_angle_max_deg,
                        "rate_max_rad_s": self.random_rate_max_rad_s},
-            "timing": {"repeats": self.repeats},
+            "timing": {"repeats": self.repeats, "interleave": self.interleave,
+                       "slow_repeats": self.slow_repeats,
+                       "slow_threshold_s": self.slow_threshold_s},
             "solvers": {"names": "all" if self.solver_names is None
                         else list(self.solver_names), "bands": list(self.bands)},
             "success": {"max_primal_residual": self.max_primal_residual,
@@ -368,7 +394,9 @@ def scenario_from_mapping(values: Mapping[str, Any], *, where: str = "scenario",
         random_steps=data["random"]["steps"],
         random_angle_max_deg=float(data["random"]["angle_max_deg"]),
         random_rate_max_rad_s=float(data["random"]["rate_max_rad_s"]),
-        repeats=data["timing"]["repeats"],
+        repeats=data["timing"]["repeats"], interleave=data["timing"]["interleave"],
+        slow_repeats=data["timing"]["slow_repeats"],
+        slow_threshold_s=float(data["timing"]["slow_threshold_s"]),
         solver_names=None if s["names"] == "all" else tuple(s["names"]),
         bands=tuple(s["bands"]),
         max_primal_residual=float(data["success"]["max_primal_residual"]),
@@ -460,7 +488,10 @@ _COMMENTS = {
                    "rates in rad/s, in the model's state order",
     "random": "seeded random initial states, uniform within +-angle_max_deg and "
               "+-rate_max_rad_s, each its own closed loop of `steps` steps",
-    "timing": "timing repeats of the whole QP sequence (solvers interleaved)",
+    "timing": "timing repeats of the whole QP sequence; interleave: \"sequence\" (each "
+              "solver solves a whole sequence in turn, order rotating) or \"step\" "
+              "(every solver at every step, order rotating); solvers slower than slow_threshold_s "
+              "per QP are timed slow_repeats times",
     "solvers": "\"all\" or a list of registry names; bands: the m of "
                "dual-gradient-banded-m in \"all\"",
     "success": "converged, ||Dz - d||_inf <= max_primal_residual, bound violation <= "
@@ -478,7 +509,8 @@ def scenario_to_toml(scenario: CompareScenario) -> str:
     for key in ("name", "system", "description"):
         lines.append(f"{key} = {_toml_value(data[key])}")
     for section in _SECTIONS:
-        lines += ["", f"# {_COMMENTS[section]}", f"[{section}]"]
+        lines += ["", *textwrap.wrap(_COMMENTS[section], 86, initial_indent="# ",
+                                     subsequent_indent="# "), f"[{section}]"]
         lines += [f"{k} = {_toml_value(v)}" for k, v in data[section].items()]
     return "\n".join(lines) + "\n"
 

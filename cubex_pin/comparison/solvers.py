@@ -171,7 +171,9 @@ def list_solvers(problem: MPCProblem, bands: tuple[int, ...]) -> list[Listing]:
         try:
             get_solver(name, problem)
         except (SolverNotFound, CompilerNotFound, SolverError) as exc:
-            rows.append(Listing(name, describe(name), False, str(exc)))
+            # the registry's message ends with the installed backends: not needed here
+            rows.append(Listing(name, describe(name), False,
+                                str(exc).split("  (installed:")[0]))
         else:
             rows.append(Listing(name, describe(name), True))
     return rows

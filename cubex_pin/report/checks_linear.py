@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import control
 import numpy as np
 
 from ..linearize import analytic_model, pinocchio_model_linear
@@ -55,9 +56,22 @@ def linear_section(params: CubeParams) -> Section:
         printed_rows.append([system, f"{rel_a:.3g}", f"{rel_b:.3g}"])
     table = Table("Printed linear models against Pinocchio (relative max error; the print is "
                   "expected to differ, see the errata)", ["system", "A", "B"], printed_rows)
+    ctrb_rows = []
+    for system in ("edge", "corner"):
+        full = analytic_model(params, system, wheel_states=True)
+        C = control.ctrb(full.A, full.B)
+        sv = np.linalg.svd(C, compute_uv=False)
+        rank = int(np.sum(sv > 1e-9 * sv[0]))  # numerical rank, 1e-9 relative to the largest
+        ctrb_rows.append([system, str(full.nx), str(rank),
+                          "none" if rank == full.nx else
+                          "the total angular momentum about the vertical through the corner "
+                          "(eigenvalue 0): gravity's moment about the corner is horizontal and "
+                          "motors and friction are internal, so no input changes it"])
+    ctrb = Table("Controllability of the full models (E, Ė, ω_w)",
+                 ["system", "states", "controllable rank", "uncontrollable mode"], ctrb_rows)
     return Section(title, "Both models at the equilibrium E_0 of (4.10)-(4.12), inputs in A "
                    "(torque = k_t i). The corrected analytic models include the wheel friction on "
-                   "the relative speed.", checks, tables=[table],
+                   "the relative speed.", checks, tables=[table, ctrb],
                    data={"printed_vs_pinocchio": {r[0]: {"A_rel": float(r[1]), "B_rel": float(r[2])}
                                                   for r in printed_rows}})
 
