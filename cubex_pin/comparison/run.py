@@ -48,6 +48,19 @@ from .tables import BandingStudy, banding_study
 #: progress(message, fraction of the whole run in [0, 1])
 Progress = Callable[[str, float], None]
 
+
+def _solve_errors() -> tuple[type[BaseException], ...]:
+    """Exceptions a solve may raise that mean "this solver failed on this QP"."""
+    try:
+        from qpsolvers.exceptions import QPError
+    except ImportError:
+        return (SolverError,)
+    return (SolverError, QPError)
+
+
+#: A solve raising one of these is recorded as failed and the run goes on.
+SOLVE_ERRORS = _solve_errors()
+
 # share of the run's work per phase, for the progress fraction (rough, measured)
 _PHASES = {"setup": 0.02, "accuracy": 0.15, "timing": 0.78, "tables": 0.05}
 
@@ -162,7 +175,7 @@ def _accuracy_pass(solver: QPSolver, problem: MPCProblem, sequences: list[QPSequ
                 start = time.perf_counter()
                 result = solver.solve(x0)
                 wall[i] = time.perf_counter() - start
-            except SolverError as exc:  # a solver's own failure: judged as failed
+            except SOLVE_ERRORS as exc:  # a solver's own failure: judged as failed
                 status[i] = f"{FAILED}: {exc}"
                 i += 1
                 continue
@@ -198,7 +211,7 @@ def _timing_passes(solvers: list[QPSolver], sequences: list[QPSequence],
             start = clock()
             result = solver.solve(x0)
             wall[idx, rep, i] = clock() - start
-        except SolverError:
+        except SOLVE_ERRORS:
             return  # failed in the accuracy pass too; not timed
         own[idx, rep, i] = result.solve_time_s
         if result.iterations != reference_iterations[idx][i]:

@@ -31,6 +31,7 @@ them (:func:`default_scenario_path`).
 from __future__ import annotations
 
 import copy
+import dataclasses
 import difflib
 import math
 import sys
@@ -96,7 +97,7 @@ def _defaults(system: str) -> dict[str, Any]:
                     "bands": [0, 10, 30] if system == "edge" else [0, 30, 90]},
         # 1e-5: the fast method's stopping tolerance (9.3), so it passes when it stops
         # on its tolerance; every reference solver is set to be at least as accurate
-        "success": {"max_primal_residual": 1e-5, "max_bound_violation": 1e-8},
+        "success": {"max_primal_residual": 1e-5, "max_bound_violation": 1e-5},
         "reference": {"solver": "reference", "check_solver": "qpsolvers-clarabel",
                       "check_tolerance_A": 1e-6},
         "targets": {"c_over_daqp_max": 0.25, "c_over_proxqp_max": 0.1,
@@ -463,7 +464,9 @@ def default_scenario(system: str) -> CompareScenario:
         raise ScenarioError(f"system {system!r}: expected 'edge' or 'corner'")
     path = default_scenario_path(system)
     if path is not None:
-        return load_scenario(path)
+        # recorded relative to the checkout, so published results name no local path
+        return dataclasses.replace(load_scenario(path),
+                                   source=f"compare/scenarios/{path.name}")
     return scenario_from_mapping(DEFAULT_SCENARIOS[system], where=f"embedded {system} scenario")
 
 

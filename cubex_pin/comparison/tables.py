@@ -28,9 +28,8 @@ from ..mpc.flops import THESIS_TABLE_9_1, THESIS_TABLE_9_2, theta, thesis_flops_
 from ..mpc.problem import CONVERGED, DIVERGED, MAX_ITER, MPCProblem
 from .scenario import CompareScenario
 
-#: Printed theta and (9.1) of the printed columns may differ by rounding only up to
-#: this (i_avg to 2 decimals moves theta by < 0.002; theta is printed to 2 decimals).
-THETA_PRINT_TOL = 0.006
+#: Half a unit of the printed theta_m (2 decimals) and of i_avg (2 decimals).
+PRINT_HALF_UNIT = 0.005
 #: Relative slack when comparing the thesis' L with the exact one.
 L_COMPARE_RTOL = 1e-9
 
@@ -197,9 +196,18 @@ class BandingStudy:
                 "tradeoff": [p.as_dict() for p in self.tradeoff]}
 
 
+def print_rounding_bound(theta_cols: float, i_avg_m: float, i_avg_full: float) -> float:
+    """Largest |printed theta - (9.1) of the printed columns| that rounding explains.
+
+    theta is printed to 2 decimals (+-0.005), and i_avg,m and i_avg,full to 2
+    decimals each, which moves (9.1) by theta (0.005 / i_avg,m + 0.005 / i_avg,full).
+    """
+    return PRINT_HALF_UNIT * (1.0 + theta_cols * (1.0 / i_avg_m + 1.0 / i_avg_full))
+
+
 def _explain(m: int | None, L_thesis: float, L_exact: float, exact: LoopStats,
              thesis_loop: LoopStats, c_m: int, thesis_c_m: int, theta_m: float,
-             thesis_theta: float, theta_cols: float) -> str:
+             thesis_theta: float, theta_cols: float, rounding: float) -> str:
     parts = []
     if c_m == thesis_c_m:
         parts.append("c_m matches (structural nnz of P-hat D, lower-triangular P)")
@@ -208,9 +216,10 @@ def _explain(m: int | None, L_thesis: float, L_exact: float, exact: LoopStats,
     if m is None:
         parts.append("L = 1 is exact for the full P")
     elif L_thesis < L_exact * (1 - L_COMPARE_RTOL):
-        bad = thesis_loop.diverged + thesis_loop.max_iter
-        outcome = (f"diverges on {thesis_loop.diverged} and hits the cap on "
-                   f"{thesis_loop.max_iter} of {thesis_loop.steps} steps here" if bad
+        what = [f"diverges on {thesis_loop.diverged}"] if thesis_loop.diverged else []
+        what += [f"hits the iteration cap on {thesis_loop.max_iter}"] \
+            if thesis_loop.max_iter else []
+        outcome = (f"{' and '.join(what)} of {thesis_loop.steps} steps here" if what
                    else "yet converges on every step here")
         parts.append(f"thesis L = {L_thesis:g} is below the exact L = {L_exact:.3g}: {outcome}")
     else:
@@ -218,11 +227,12 @@ def _explain(m: int | None, L_thesis: float, L_exact: float, exact: LoopStats,
                      "L than needed slows convergence)")
     parts.append("i_avg differs: the thesis' weights Q, R were not published (here "
                  "Bryson's rule)")
-    if abs(theta_m - thesis_theta) > THETA_PRINT_TOL:
+    if abs(theta_m - thesis_theta) > rounding:
         parts.append("theta_m differs because i_avg (both i_avg,m and i_avg,full) differs")
-    if abs(theta_cols - thesis_theta) > THETA_PRINT_TOL:
+    if abs(theta_cols - thesis_theta) > rounding:
         parts.append(f"the printed theta_m = {thesis_theta:g} disagrees with its own columns: "
-                     f"(9.1) of the printed i_avg and c_m gives {theta_cols:.3f}")
+                     f"(9.1) of the printed i_avg and c_m gives {theta_cols:.4f}, more than "
+                     f"rounding explains (+-{rounding:.4f})")
     return "; ".join(parts)
 
 
@@ -273,9 +283,10 @@ def banding_study(problem: MPCProblem, x0s: np.ndarray, scenario: CompareScenari
         work += 1
         th = theta(c_m, stats.i_avg, c_full, full.i_avg)
         th_cols = theta(c_t, i_t, t_c_full, t_i_full)
+        rounding = print_rounding_bound(th_cols, i_t, t_i_full)
         rows.append(BandRow(m, L_t, L_e, stats, with_thesis, c_m, th, i_t, c_t, theta_t,
                             th_cols, _explain(m, L_t, L_e, stats, with_thesis, c_m, c_t, th,
-                                              theta_t, th_cols)))
+                                              theta_t, th_cols, rounding)))
     tradeoff = [TradeoffPoint(m, exact_stats[m][0], exact_stats[m][1], exact_stats[m][2],
                               theta(exact_stats[m][1], exact_stats[m][2].i_avg, c_full,
                                     full.i_avg)) for m in m_values]

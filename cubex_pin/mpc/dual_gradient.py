@@ -56,6 +56,8 @@ WarmStart = Literal["previous", "shift", "cold"]
 DEFAULT_TOL = 1e-5
 #: Iteration cap ("usually set to 500", Section 3.10.2).
 DEFAULT_MAX_ITER = 500
+#: neq * nz below which the explicit variant forms D w densely (see __init__)
+DENSE_RESIDUAL_MAX_ENTRIES = 20000
 #: Divergence: the residual grew by this factor over its first value in the solve.
 #: With a valid L the residual of the accelerated method stays within a modest
 #: multiple of its start (O(1)-O(10) here); a too small L grows it geometrically.
@@ -290,6 +292,10 @@ class FastDualGradient:
         self._tmp_x = np.zeros((N, nx))
         self._R = self._r.reshape(N, nx)
         self._W = self._w.reshape(N, nx + nu)
+        # small problems: one dense D w is cheaper than the four structured products
+        # of _residual (numpy's per-call overhead dominates below ~2e4 entries)
+        self._D_dense = (np.ascontiguousarray(problem.D)
+                         if problem.neq * problem.nz <= DENSE_RESIDUAL_MAX_ENTRIES else None)
         self.last_result: SolveResult | None = None
 
     # -------------------------------------------------------------- api
@@ -413,6 +419,7 @@ class FastDualGradient:
         G, PL, lb, ub, c = self._G, self._PL, self._lb, self._ub, self._c
         lam, lam_old, mu, r, w = self._lam, self._lam_old, self._mu, self._r, self._w
         tol, limit_factor, has_c = self.tol, self.divergence_factor, self._has_c
+        D = self._D_dense
         res = first = np.inf
         i = 0
         while i < self.max_iter:
@@ -423,8 +430,12 @@ class FastDualGradient:
             np.dot(G, mu, out=w)
             if has_c:
                 w += c
-            np.clip(w, lb, ub, out=w)
-            self._residual()
+            np.maximum(w, lb, out=w)  # mid(lb, ub, .) with the ufuncs: less overhead
+            np.minimum(w, ub, out=w)  # than np.clip's wrapper
+            if D is None:
+                self._residual()
+            else:
+                np.dot(D, w, out=r)
             r -= d
             res = float(np.abs(r).max())
             lam, lam_old = lam_old, lam
@@ -465,7 +476,8 @@ class FastDualGradient:
             w *= -hinv
             if has_c:
                 w += c
-            np.clip(w, lb, ub, out=w)
+            np.maximum(w, lb, out=w)
+            np.minimum(w, ub, out=w)
             self._residual()
             r -= d
             res = float(np.abs(r).max())

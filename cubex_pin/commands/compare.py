@@ -1,0 +1,115 @@
+"""``cubex compare``: the MPC solvers on the thesis' closed loop (Section 9.3).
+
+::
+
+    cubex compare --system edge|corner [--solvers NAME,...] [--scenario FILE]
+                  [--params FILE] [--repeats N] --out DIR
+    cubex compare --list-solvers
+
+Writes DIR/results.json, results.md, tables.md and PNG plots; progress on
+stderr, a summary on stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+from ..errors import ParameterError
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "compare", help="compare the MPC solvers on the thesis' closed loop (Tables 9.1/9.2)",
+        description="Solve the same reference-driven QP sequence (Section 9.3.1 plus seeded "
+                    "random starts) with every solver; judge all by the same score(); time "
+                    "them interleaved; reproduce Tables 9.1/9.2. Writes DIR/results.json, "
+                    "results.md, tables.md and PNG plots.")
+    parser.add_argument("--system", metavar="edge|corner",
+                        help="edge or corner balancing (default: the scenario file's)")
+    parser.add_argument("--solvers", metavar="NAME,...",
+                        help="comma-separated solver names (default: all; see --list-solvers)")
+    parser.add_argument("--scenario", metavar="FILE",
+                        help="scenario TOML (default: compare/scenarios/<system>.toml, "
+                             "embedded in the package)")
+    parser.add_argument("--params", metavar="FILE", help="TOML file overriding cube parameters")
+    parser.add_argument("--repeats", type=int, metavar="N",
+                        help="timing repeats (overrides the scenario's [timing] repeats)")
+    parser.add_argument("--out", metavar="DIR", help="output folder")
+    parser.add_argument("--list-solvers", action="store_true",
+                        help="list every known solver, with install hints for missing ones")
+    parser.set_defaults(func=run)
+
+
+def _progress(message: str, fraction: float) -> None:
+    print(f"[{100 * fraction:3.0f}%] {message}", file=sys.stderr, flush=True)
+
+
+def _list_solvers() -> int:
+    from ..comparison import default_scenario, list_solvers
+    from ..comparison.run import build_comparison_problem
+
+    scenario = default_scenario("edge")
+    rows = list_solvers(build_comparison_problem(scenario), scenario.bands)
+    width = max(len(r.name) for r in rows)
+    for r in rows:
+        line = f"{r.name:<{width}}  {r.description}"
+        if not r.available:
+            line += f"  [not available: {r.hint}]"
+        print(line)
+    print(f"{'dual-gradient-banded-<m>[:<L>]':<{width}}  any bandwidth m >= 0, optional L "
+          "(default: the exact L)")
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.list_solvers:
+        return _list_solvers()
+
+    from ..comparison import default_scenario, load_scenario, write_outputs
+    from ..comparison.metrics import evaluate_targets, summarize
+    from ..comparison.run import run_comparison
+    from ..comparison.scenario import SYSTEMS, ScenarioError
+    from ..comparison.solvers import check_names
+    from ..params import load_params
+
+    if args.system is not None and args.system not in SYSTEMS:
+        raise ParameterError(f"--system {args.system!r}: expected 'edge' or 'corner'")
+    if args.scenario is None and args.system is None:
+        raise ParameterError("--system is required (edge or corner) unless --scenario is given")
+    if not args.out:
+        raise ParameterError("--out DIR is required (where results.json and the plots go)")
+    if args.repeats is not None and args.repeats < 1:
+        raise ParameterError(f"--repeats {args.repeats}: expected a positive number")
+    scenario = load_scenario(args.scenario) if args.scenario else default_scenario(args.system)
+    if args.system is not None and scenario.system != args.system:
+        raise ScenarioError(f"--system {args.system} but the scenario {args.scenario} is for "
+                            f"the {scenario.system}")
+    if args.repeats is not None:
+        scenario = scenario.replace(timing__repeats=args.repeats)
+    names = None
+    if args.solvers:
+        names = check_names([n.strip() for n in args.solvers.split(",") if n.strip()])
+    params = load_params(args.params, warn=False)
+
+    result = run_comparison(scenario, params, names, progress=_progress)
+    files = write_outputs(result, args.out)
+    rows = summarize(result)
+    for s in result.skipped:
+        print(f"skipped {s.name}: {s.reason}")
+    print(f"{scenario.system}: {result.steps} QPs per solver, {scenario.repeats} repeats, "
+          f"{result.durations_s['total']:.0f} s")
+    for r in sorted(rows, key=lambda r: (not math.isfinite(r.median_solve_time_s),
+                                         r.median_solve_time_s)):
+        ratio = r.ratio_to.get("daqp-condensed")
+        ratio_text = f"{ratio:7.3f}x daqp" if ratio is not None else " " * 12
+        iters = "" if r.mean_iterations is None else f"  {r.mean_iterations:6.2f} iter"
+        print(f"  {r.name:<28} {r.median_solve_time_s * 1e6:9.1f} us  {ratio_text}"
+              f"  success {100 * r.success_rate:5.1f} %{iters}")
+    for t in evaluate_targets(result, rows):
+        state = "n/a   " if t.met is None else ("met   " if t.met else "MISSED")
+        measured = "-" if t.measured is None else f"{t.measured:.4g}"
+        print(f"  target {state} {t.description}: {measured} (limit {t.limit:g})")
+    print("wrote " + ", ".join(str(p) for p in files.values()))
+    return 0

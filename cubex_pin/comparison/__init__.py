@@ -1,0 +1,47 @@
+"""``cubex compare``: the MPC solvers on the thesis' closed loop, judged alike.
+
+Flow::
+
+    scenario = default_scenario("corner")          # or load_scenario("my.toml")
+    run = run_comparison(scenario, params, ["dual-gradient-c", "daqp-condensed"],
+                         progress=callback)        # sequences, accuracy, timing, tables
+    files = write_outputs(run, "out/")             # results.json/.md, tables.md, PNGs
+
+Modules
+-------
+:mod:`.scenario`
+    TOML scenarios (validated; defaults embedded and in ``compare/scenarios/``).
+:mod:`.solvers`
+    Known names, the default set, building with skip reasons, ``--list-solvers``,
+    flops per iteration (9.2).
+:mod:`.sequences`
+    The reference-driven closed loops (the same QPs for every solver) and the
+    cross-check of the reference.
+:mod:`.run`
+    The engine: accuracy pass, interleaved timing, banding study.
+:mod:`.metrics`
+    Per-solver summaries (success, median/p95 time, iterations, u0 error, ...)
+    and the targets.
+:mod:`.tables`
+    Tables 9.1/9.2 reproduced beside the print, the banding trade-off.
+:mod:`.plots`, :mod:`.output`
+    PNG figures; results.json, results.md, tables.md.
+"""
+
+from .metrics import SolverSummary, Target, evaluate_targets, summarize
+from .output import write_outputs
+from .run import ComparisonRun, SolverMeasurement, build_comparison_problem, run_comparison
+from .scenario import (DEFAULT_SCENARIOS, CompareScenario, ScenarioError, default_scenario,
+                       default_scenario_path, load_scenario, scenario_from_mapping,
+                       scenario_to_toml, write_default_scenarios)
+from .solvers import Listing, check_names, default_solver_names, list_solvers
+from .tables import BandingStudy, banding_study
+
+__all__ = [
+    "CompareScenario", "ScenarioError", "DEFAULT_SCENARIOS", "default_scenario",
+    "default_scenario_path", "load_scenario", "scenario_from_mapping", "scenario_to_toml",
+    "write_default_scenarios", "Listing", "check_names", "default_solver_names",
+    "list_solvers", "ComparisonRun", "SolverMeasurement", "build_comparison_problem",
+    "run_comparison", "SolverSummary", "Target", "summarize", "evaluate_targets",
+    "BandingStudy", "banding_study", "write_outputs",
+]

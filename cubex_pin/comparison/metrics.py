@@ -1,0 +1,243 @@
+"""Per-solver metrics and the project's targets, from a :class:`~.run.ComparisonRun`.
+
+Timing statistic: for each QP the median over the timing repeats, then the
+median and the 95th percentile of those over all QPs of all sequences.  Ratios
+are ratios of these medians measured in the same run (never absolute times
+from different runs).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..mpc.problem import CONVERGED
+from .run import ComparisonRun, SolverMeasurement
+from .solvers import FULL_FAST
+
+#: Solvers the ratio columns refer to.
+RATIO_BASES = ("daqp-condensed", "dual-gradient-c")
+
+
+@dataclass(frozen=True)
+class SolverSummary:
+    """The row of one solver in results.json / results.md.
+
+    Attributes
+    ----------
+    success_rate : float
+        Fraction of QPs with status converged, ||D z - d||_inf <=
+        max_primal_residual and bound violation <= max_bound_violation.
+    median_solve_time_s, p95_solve_time_s : float
+        Of the per-QP medians over repeats (perf_counter around solve(), s).
+    median_solver_time_s : float
+        The same statistic of the solver's own clock (SolveResult.solve_time_s).
+    mean_iterations : float or None
+        Over all QPs (None when the solver reports no iterations).
+    mean_iterations_9_3_1 : float or None
+        Over the 125 QPs of the thesis scenario (the i_avg of Tables 9.1/9.2).
+    max_abs_u0_error_A : float
+        max |u0 - u0*| (A).
+    max_objective_gap_rel : float
+        max |J - J*| / max(|J*|, 1).
+    max_primal_residual, max_bound_violation : float
+        From score().
+    status_counts : dict of str to int
+    failure_counts : dict of str to int
+        QPs failing each part of the success rule (a QP can fail several).
+    flops_per_iteration : dict or None
+    ratio_to : dict of str to float or None
+        median / median of each of :data:`RATIO_BASES` (None if that one did not run).
+    timing_mismatches : int
+        Timed solves whose iterations differed from the accuracy pass.
+    timing_repeats : int
+        Repeats this solver was timed (fewer for slow solvers).
+    """
+
+    name: str
+    description: str
+    success_rate: float
+    median_solve_time_s: float
+    p95_solve_time_s: float
+    median_solver_time_s: float
+    mean_iterations: float | None
+    mean_iterations_9_3_1: float | None
+    max_abs_u0_error_A: float
+    max_objective_gap_rel: float
+    max_primal_residual: float
+    max_bound_violation: float
+    status_counts: dict[str, int]
+    failure_counts: dict[str, int]
+    flops_per_iteration: dict[str, Any] | None
+    ratio_to: dict[str, float | None]
+    timing_mismatches: int
+    timing_repeats: int
+    info: dict[str, Any]
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-friendly form (the keys of results.json's solver rows)."""
+        return {"name": self.name, "description": self.description,
+                "success_rate": self.success_rate,
+                "median_solve_time_s": self.median_solve_time_s,
+                "p95_solve_time_s": self.p95_solve_time_s,
+                "median_solver_reported_time_s": self.median_solver_time_s,
+                "mean_iterations": self.mean_iterations,
+                "mean_iterations_9_3_1": self.mean_iterations_9_3_1,
+                "max_abs_u0_error_A": self.max_abs_u0_error_A,
+                "max_objective_gap_rel": self.max_objective_gap_rel,
+                "max_primal_residual": self.max_primal_residual,
+                "max_bound_violation": self.max_bound_violation,
+                "status_counts": self.status_counts,
+                "failure_counts": self.failure_counts,
+                "flops_per_iteration": self.flops_per_iteration,
+                "ratio_to_daqp_condensed": self.ratio_to.get("daqp-condensed"),
+                "ratio_to_dual_gradient_c": self.ratio_to.get("dual-gradient-c"),
+                "timing_iteration_mismatches": self.timing_mismatches,
+                "timing_repeats": self.timing_repeats,
+                "settings": self.info}
+
+
+def per_step_median(times_s: np.ndarray) -> np.ndarray:
+    """Median over repeats (axis 0) of each QP's times, NaN (untimed) ignored."""
+    if np.all(np.isnan(times_s)):
+        return np.full(times_s.shape[1], np.nan)
+    with np.errstate(all="ignore"):
+        return np.nanmedian(times_s, axis=0)
+
+
+def _max(values: np.ndarray) -> float:
+    return float(np.max(values)) if values.size else math.nan
+
+
+def success_mask(m: SolverMeasurement, max_primal_residual: float,
+                 max_bound_violation: float) -> np.ndarray:
+    """Per QP: converged and within the residual and bound-violation limits."""
+    return ((m.status == CONVERGED) & (m.eq_residual <= max_primal_residual)
+            & (m.bound_violation <= max_bound_violation))
+
+
+def summarize(run: ComparisonRun) -> list[SolverSummary]:
+    """One :class:`SolverSummary` per measured solver, in run order."""
+    sc = run.scenario
+    n_main = run.sequences[0].steps
+    medians = {}
+    for m in run.measurements:
+        per_step = per_step_median(m.wall_time_s)
+        medians[m.name] = (per_step, float(np.nanmedian(per_step)) if np.any(
+            np.isfinite(per_step)) else math.nan)
+    rows = []
+    for m in run.measurements:
+        per_step, median = medians[m.name]
+        finite = per_step[np.isfinite(per_step)]
+        own = per_step_median(m.solver_time_s)
+        own = own[np.isfinite(own)]
+        reported = m.iterations >= 0
+        statuses, counts = np.unique(m.status.astype(str), return_counts=True)
+        ratio = {}
+        for base in RATIO_BASES:
+            b = medians.get(base, (None, math.nan))[1]
+            ratio[base] = median / b if b and math.isfinite(b) and math.isfinite(median) \
+                else None
+        rows.append(SolverSummary(
+            name=m.name, description=m.description,
+            success_rate=float(success_mask(m, sc.max_primal_residual,
+                                            sc.max_bound_violation).mean()),
+            median_solve_time_s=median,
+            p95_solve_time_s=float(np.percentile(finite, 95)) if finite.size else math.nan,
+            median_solver_time_s=float(np.median(own)) if own.size else math.nan,
+            mean_iterations=float(m.iterations[reported].mean()) if reported.any() else None,
+            mean_iterations_9_3_1=(float(m.iterations[:n_main][reported[:n_main]].mean())
+                                   if reported[:n_main].any() else None),
+            max_abs_u0_error_A=_max(m.u0_error_A),
+            max_objective_gap_rel=_max(m.objective_gap),
+            max_primal_residual=_max(m.eq_residual),
+            max_bound_violation=_max(m.bound_violation),
+            status_counts={str(s): int(c) for s, c in zip(statuses, counts)},
+            failure_counts={
+                "not_converged": int(np.sum(m.status != CONVERGED)),
+                "primal_residual_above_bound": int(np.sum(
+                    ~(m.eq_residual <= sc.max_primal_residual))),
+                "bound_violation_above_bound": int(np.sum(
+                    ~(m.bound_violation <= sc.max_bound_violation)))},
+            flops_per_iteration=m.flops, ratio_to=ratio,
+            timing_mismatches=m.timing_mismatches, timing_repeats=int(m.wall_time_s.shape[0]),
+            info=m.info))
+    return rows
+
+
+# ---------------------------------------------------------------------- targets
+@dataclass(frozen=True)
+class Target:
+    """One target: the measured value against its limit.
+
+    Attributes
+    ----------
+    name : str
+    description : str
+    measured : float or None
+        None when a solver it needs did not run.
+    limit : float
+    met : bool or None
+    factor : float or None
+        measured / limit (< 1 met with that margin, > 1 missed by that factor).
+    note : str
+    """
+
+    name: str
+    description: str
+    measured: float | None
+    limit: float
+    met: bool | None
+    factor: float | None
+    note: str = ""
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-friendly form."""
+        return {"name": self.name, "description": self.description,
+                "measured": self.measured, "limit": self.limit, "met": self.met,
+                "measured_over_limit": self.factor, "note": self.note}
+
+
+def _target(name: str, description: str, measured: float | None, limit: float,
+            note: str = "") -> Target:
+    if measured is None or not math.isfinite(measured):
+        return Target(name, description, None, limit, None, None,
+                      note or "not evaluated: a solver it needs did not run")
+    return Target(name, description, float(measured), limit, bool(measured <= limit),
+                  float(measured) / limit, note)
+
+
+def evaluate_targets(run: ComparisonRun, rows: list[SolverSummary]) -> list[Target]:
+    """The project's targets (scenario ``[targets]``), each measured in this run."""
+    t = run.scenario.targets
+    by = {r.name: r for r in rows}
+
+    def ratio(a: str, b: str) -> float | None:
+        if a not in by or b not in by:
+            return None
+        return by[a].median_solve_time_s / by[b].median_solve_time_s
+
+    system = run.scenario.system
+    iters = by["dual-gradient"].mean_iterations_9_3_1 if "dual-gradient" in by else None
+    fast = [by[n] for n in FULL_FAST if n in by]
+    worst = max(fast, key=lambda r: r.max_abs_u0_error_A) if fast else None
+    return [
+        _target("c_vs_daqp", "dual-gradient-c median <= 1/4 of daqp-condensed",
+                ratio("dual-gradient-c", "daqp-condensed"), t["c_over_daqp_max"]),
+        _target("c_vs_proxqp", "dual-gradient-c median <= 1/10 of proxqp-warm",
+                ratio("dual-gradient-c", "proxqp-warm"), t["c_over_proxqp_max"]),
+        _target("c_vs_osqp", "dual-gradient-c median <= 1/10 of osqp-warm",
+                ratio("dual-gradient-c", "osqp-warm"), t["c_over_osqp_max"]),
+        _target("numpy_vs_daqp", "dual-gradient (numpy) median within 1.5x of daqp-condensed",
+                ratio("dual-gradient", "daqp-condensed"), t["numpy_over_daqp_max"]),
+        _target("mean_iterations",
+                f"mean iterations, full P + warm start, 9.3.1 closed loop ({system})",
+                iters, t["mean_iterations_max"],
+                "dual-gradient on the 125 QPs of Section 9.3.1 (the i_avg of Tables 9.1/9.2)"),
+        _target("u0_error", "max |u0 - u0*| of the full-P fast method at the scenario tol (A)",
+                worst.max_abs_u0_error_A if worst else None, t["u0_error_max_A"],
+                f"worst of {', '.join(r.name for r in fast)}: {worst.name}" if worst else ""),
+    ]
