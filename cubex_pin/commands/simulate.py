@@ -25,7 +25,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "result.json and optionally the trajectory.",
         epilog=f"scenarios: {', '.join(SCENARIOS)}")
     parser.add_argument("--system", choices=SYSTEMS,
-                        help="corner or edge balancing (default: the scenario's)")
+                        help="corner or edge balancing; without --scenario it starts from the "
+                             "thesis' initial state, edge-2deg (9.1.1) or corner-offset "
+                             "(9.2.1)")
     parser.add_argument("--controller", choices=CONTROLLERS,
                         help="lqr (default), none, or mpc")
     parser.add_argument("--solver", help="QP solver of the MPC (with --controller mpc)")
@@ -83,6 +85,10 @@ def parse_numbers(text: str, counts: tuple[int, ...], option: str, unit: str) ->
     return values
 
 
+#: the scenario whose initial state a bare ``--system`` uses
+DEFAULT_SCENARIO = {"edge": "edge-2deg", "corner": "corner-offset"}
+
+
 def build_config(args: argparse.Namespace, params) -> tuple[SimulationConfig, str | None]:
     """The simulation configuration from the command line (scenario, then overrides)."""
     scenario = None
@@ -95,7 +101,10 @@ def build_config(args: argparse.Namespace, params) -> tuple[SimulationConfig, st
     elif args.system is None:
         raise ParameterError("give --system edge|corner or --scenario NAME")
     else:
-        config = SimulationConfig(args.system)
+        # a bare --system starts from the thesis' initial state for that system
+        # (9.1.1, 9.2.1) rather than at rest, where nothing would happen
+        scenario = get_scenario(DEFAULT_SCENARIO[args.system])
+        config = scenario.config
     changes: dict[str, Any] = {}
     if args.controller is not None:
         changes["controller"] = args.controller
