@@ -12,26 +12,12 @@ from cubex_pin.mpc.dual_gradient import (FastDualGradient, band, cholesky_factor
 from cubex_pin.mpc.flops import (THESIS_TABLE_9_1, THESIS_TABLE_9_2, implementation_flops,
                                  thesis_flops_for_band, theta)
 from cubex_pin.mpc.problem import CONVERGED, DIVERGED, MAX_ITER, build_problem, score
+from cubex_pin.mpc.dual_gradient import solution_sensitivity
 from cubex_pin.mpc.reference import get_solver
 from cubex_pin.params import CubeParams
 
 #: Tight stopping tolerance for the accuracy tests (||D w - d||_inf, rad / rad/s).
 TIGHT_TOL = 1e-9
-
-
-@pytest.fixture(scope="module", params=["edge", "corner"])
-def model(request):
-    return discrete_model(CubeParams(), request.param)
-
-
-@pytest.fixture(scope="module")
-def problem(model):
-    return build_problem(model)
-
-
-@pytest.fixture(scope="module")
-def reference(problem):
-    return get_solver("reference", problem)
 
 
 def scenario_state(problem) -> np.ndarray:
@@ -45,17 +31,7 @@ def scenario_state(problem) -> np.ndarray:
 
 
 def sensitivity(problem) -> float:
-    """||H^-1 D^T (D H^-1 D^T)^-1||_inf: how much z* moves per unit change of d.
-
-    A stopped iterate w is the exact minimizer of the Lagrangian for its
-    multiplier, hence the exact solution for the right-hand side D w = d + r;
-    so ||w - z*||_inf <~ kappa ||r||_inf (exact on the unconstrained piece of
-    the piecewise-affine solution map; the pieces with active inputs have
-    comparable constants, hence the factor 10 where it is used).
-    """
-    hinv = 1.0 / np.diag(problem.H)
-    return float(np.abs((hinv[:, None] * problem.D.T) @ np.linalg.inv(dual_hessian(problem)))
-                 .sum(axis=1).max())
+    return solution_sensitivity(problem)
 
 
 def random_states(problem, rng, scale_deg: float, count: int) -> list[np.ndarray]:

@@ -6,23 +6,11 @@ import numpy as np
 import pytest
 
 from cubex_pin.errors import DimensionError, ProblemError, StateError
-from cubex_pin.linearize import discrete_model
 from cubex_pin.mpc.problem import MPCProblem, build_problem, condense, score
-from cubex_pin.params import CubeParams
 
 #: Round-off level of the equality residual for z built by simulating the
 #: dynamics: |x| <= ~1 after 30 steps of products with |A| ~ 1, so ~30 eps.
 ROLLOUT_RESIDUAL = 1e-12
-
-
-@pytest.fixture(scope="module", params=["edge", "corner"])
-def model(request):
-    return discrete_model(CubeParams(), request.param)
-
-
-@pytest.fixture(scope="module")
-def problem(model):
-    return build_problem(model)
 
 
 def rollout(problem: MPCProblem, x0: np.ndarray, U: np.ndarray) -> np.ndarray:

@@ -10,11 +10,9 @@ import pytest
 
 from cubex_pin.controller import Controller
 from cubex_pin.errors import DimensionError, ProblemError, SolverNotFound, StateError
-from cubex_pin.linearize import discrete_model
 from cubex_pin.mpc import (MPCController, available_solvers, build_problem, describe_solver,
                            get_solver, score)
-from cubex_pin.mpc.dual_gradient import dual_hessian
-from cubex_pin.params import CubeParams
+from cubex_pin.mpc.dual_gradient import solution_sensitivity
 
 #: How close u_0 (A) and z must be to the reference, and the largest
 #: ||D z - d||_inf, per solver family, with the reason:
@@ -39,21 +37,6 @@ REQUIRED = ["dual-gradient", "dual-gradient-factored", "osqp-warm", "proxqp-warm
             "daqp-condensed", "quadprog-condensed", "reference"]
 
 
-@pytest.fixture(scope="module", params=["edge", "corner"])
-def model(request):
-    return discrete_model(CubeParams(), request.param)
-
-
-@pytest.fixture(scope="module")
-def problem(model):
-    return build_problem(model)
-
-
-@pytest.fixture(scope="module")
-def reference(problem):
-    return get_solver("reference", problem)
-
-
 def states(problem) -> list[np.ndarray]:
     """Inactive (0.1 deg), saturated (1.5 deg) and the 2 deg scenario state (9.3.1)."""
     rng = np.random.default_rng(5)
@@ -67,13 +50,10 @@ def states(problem) -> list[np.ndarray]:
 
 
 def fast_method_atol(problem, tol: float = 1e-5) -> float:
-    """10 kappa tol: the fast method stops at ||Dz - d||_inf <= tol, and z* moves
-    by at most ~kappa = ||H^-1 D^T (D H^-1 D^T)^-1||_inf per unit of d
-    (see tests/test_mpc_dual_gradient.py::sensitivity)."""
-    hinv = 1.0 / np.diag(problem.H)
-    kappa = np.abs((hinv[:, None] * problem.D.T) @ np.linalg.inv(dual_hessian(problem))) \
-        .sum(axis=1).max()
-    return 10.0 * kappa * tol
+    """10 kappa tol: the fast method stops at ||Dz - d||_inf <= tol, and z* moves by at
+    most ~kappa per unit of d (cubex_pin.mpc.solution_sensitivity); 10 covers the pieces
+    of the solution map with active inputs."""
+    return 10.0 * solution_sensitivity(problem) * tol
 
 
 def registry_names() -> list[str]:

@@ -49,7 +49,8 @@ Controller
 
 from .controller import MPCController
 from .dual_gradient import (FastDualGradient, band, banded_preconditioner, cholesky_factor,
-                            dual_hessian, full_preconditioner, lipschitz_constant)
+                            dual_hessian, full_preconditioner, lipschitz_constant,
+                            solution_sensitivity)
 from .flops import (implementation_flops, theta, thesis_flops_for_band,
                     thesis_flops_per_iteration)
 from .problem import (CONVERGED, DIVERGED, FAILED, MAX_ITER, CondensedQP, MPCProblem, Score,
@@ -61,7 +62,7 @@ __all__ = [
     "MPCProblem", "CondensedQP", "Score", "SolveResult", "build_problem", "condense", "score",
     "CONVERGED", "MAX_ITER", "DIVERGED", "FAILED",
     "FastDualGradient", "full_preconditioner", "banded_preconditioner", "band",
-    "cholesky_factor", "dual_hessian", "lipschitz_constant",
+    "cholesky_factor", "dual_hessian", "lipschitz_constant", "solution_sensitivity",
     "thesis_flops_per_iteration", "thesis_flops_for_band", "implementation_flops", "theta",
     "QPSolver", "available_solvers", "describe_solver", "get_solver", "register_solver",
     "MPCController",

@@ -87,6 +87,20 @@ def dual_hessian(problem: MPCProblem) -> np.ndarray:
     return 0.5 * (S + S.T)
 
 
+def solution_sensitivity(problem: MPCProblem) -> float:
+    """κ = ||H^-1 D^T (D H^-1 D^T)^-1||_inf: how far z* moves per unit change of d.
+
+    A stopped iterate w of Algorithm 1 is the exact minimizer of the Lagrangian for
+    its multiplier, hence the exact solution for the right-hand side D w = d + r;
+    so ||w - z*||_inf <~ κ ||r||_inf <= κ tol (exact on the unconstrained piece of
+    the piecewise-affine solution map; the pieces with active inputs have
+    comparable constants).
+    """
+    hinv = 1.0 / problem.hessian_diagonal()
+    return float(np.abs((hinv[:, None] * problem.D.T) @ np.linalg.inv(dual_hessian(problem)))
+                 .sum(axis=1).max())
+
+
 def cholesky_factor(problem: MPCProblem) -> np.ndarray:
     """Lower Cholesky factor Lc of D H^-1 D^T (Lc Lc^T = D H^-1 D^T).
 

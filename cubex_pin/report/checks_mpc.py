@@ -7,7 +7,7 @@ import numpy as np
 from ..errors import CompilerNotFound
 from ..linearize import discrete_model
 from ..mpc import (FastDualGradient, build_problem, dual_hessian, full_preconditioner,
-                   get_solver, lipschitz_constant)
+                   get_solver, lipschitz_constant, solution_sensitivity)
 from ..mpc.flops import THESIS_TABLE_9_1, THESIS_TABLE_9_2, flops_table
 from ..mpc.dual_gradient import band
 from ..params import CubeParams
@@ -18,13 +18,6 @@ from .model import Check, Section, Table
 #: correctness, not about the thesis' 1e-5 (whose effect `cubex compare` measures)
 CHECK_TOL = 1e-10
 N_STATES = 40
-
-
-def _kappa(problem) -> float:
-    """||H^-1 D^T (D H^-1 D^T)^-1||_inf: how far z* moves per unit of the residual."""
-    hinv = 1.0 / np.diag(problem.H)
-    return float(np.abs((hinv[:, None] * problem.D.T) @ np.linalg.inv(dual_hessian(problem)))
-                 .sum(axis=1).max())
 
 
 def _states(problem, seed: int) -> list[np.ndarray]:
@@ -46,7 +39,7 @@ def _system_checks(params: CubeParams, system: str, title: str) -> tuple[list[Ch
     fast = FastDualGradient(problem, "full", tol=CHECK_TOL, max_iter=200000, warm_start="cold")
     factored = FastDualGradient(problem, "factored", tol=CHECK_TOL, max_iter=200000,
                                 warm_start="cold")
-    bound = 10.0 * _kappa(problem) * CHECK_TOL
+    bound = 10.0 * solution_sensitivity(problem) * CHECK_TOL
     err_z, err_f, scale, saturated, converged = 0.0, 0.0, 0.0, 0, 0
     for x0 in _states(problem, 11):
         z_ref = reference.solve(x0).z
