@@ -122,8 +122,8 @@ def full_preconditioner(problem: MPCProblem,
         ``"matlab-upper"``: P = inv(chol(D H^-1 D^T)) with Matlab's upper factor U
         (U^T U = D H^-1 D^T), the literal reading of (3.59).  Then
         P D H^-1 D^T P^T = U^-1 U^T U U^-T is not I, and L = 1 is not valid
-        (L must be :func:`lipschitz_constant`, about 78 for the edge model and
-        123 for the corner with the default weights).  The flop counts of
+        (L must be :func:`lipschitz_constant`: about 150 for the edge model and
+        300 for the corner with the default weights).  The flop counts of
         Tables 9.1/9.2 match the lower convention.
     """
     Lc = cholesky_factor(problem)
