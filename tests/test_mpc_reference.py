@@ -194,3 +194,20 @@ def test_mpc_controller_rejects_bad_states(model):
         ctrl(bad)
     with pytest.raises(DimensionError, match="expected"):
         ctrl(np.zeros(model.nx + 1))
+
+
+def test_controller_falls_back_to_numpy_without_a_compiler(monkeypatch):
+    # no compiler on PATH: a clear note and the numpy twin of the C kernel's iteration
+    monkeypatch.setenv("PATH", "/nonexistent")
+    monkeypatch.delenv("CC", raising=False)
+    from cubex_pin.linearize import discrete_model
+    from cubex_pin.params import CubeParams
+
+    model = discrete_model(CubeParams(), "edge")
+    ctrl = MPCController(model, "dual-gradient-c", cache_dir="/nonexistent")
+    assert ctrl.solver_name == "dual-gradient-factored"
+    assert "no C compiler found" in ctrl.info()["fallback"]
+    x = np.array([np.deg2rad(2.0), 0.0])
+    for _ in range(125):  # the 2 s of Section 9.3.1, as test_mpc_controller_implements_the_protocol
+        x = model.A @ x + model.B @ ctrl(x)
+    assert np.abs(x).max() < 1e-4

@@ -179,6 +179,9 @@ def run(args: argparse.Namespace) -> int:
           + (f", scenario {scenario}" if scenario else "")
           + f", {summary['duration_s']:.3f} s simulated in {wall:.2f} s "
             f"(RKMK4, h = {result.step_s * 1e3:g} ms, Ts = {result.Ts * 1e3:g} ms)")
+    fallback = (result.controller_info or {}).get("fallback")
+    if fallback:
+        print(f"  note: {fallback}")
     if result.fell:
         emf = summary["first_back_emf_limit_time_s"]
         emf_text = ("the back-EMF limit was never reached" if emf is None

@@ -7,10 +7,16 @@ from typing import Any
 import numpy as np
 
 from ..controller import check_state
-from ..errors import SolverError
+from ..errors import CompilerNotFound, SolverError
 from ..linearize import LinearModel
 from .problem import CONVERGED, FAILED, MPCProblem, SolveResult, build_problem
 from .reference import QPSolver, get_solver
+
+
+#: the numpy solver with the compiled kernel's iteration, used when no C compiler is found
+NUMPY_TWIN = "dual-gradient-factored"
+#: options only the compiled kernel takes
+C_ONLY_OPTIONS = ("dtype", "compiler", "flags", "cache_dir", "prefix")
 
 
 class MPCController:
@@ -54,7 +60,17 @@ class MPCController:
             raise SolverError(f"problem has (nx, nu) = ({self.problem.nx}, {self.problem.nu}) "
                               f"but the model ({model.nx}, {model.nu})")
         self.solver_name = solver
-        self.solver: QPSolver = get_solver(solver, self.problem, **solver_options)
+        #: why the requested solver was replaced, or None
+        self.fallback: str | None = None
+        try:
+            self.solver: QPSolver = get_solver(solver, self.problem, **solver_options)
+        except CompilerNotFound as exc:
+            # the compiled kernel needs a C compiler; the numpy implementation of the
+            # same factored iteration gives the same iterates, only slower
+            options = {k: v for k, v in solver_options.items() if k not in C_ONLY_OPTIONS}
+            self.solver = get_solver(NUMPY_TWIN, self.problem, **options)
+            self.fallback = f"{solver} unavailable ({exc}); using {NUMPY_TWIN}"
+            self.solver_name = NUMPY_TWIN
         self.last_result: SolveResult | None = None
         self._reset_stats()
 
@@ -90,7 +106,7 @@ class MPCController:
         iters = np.asarray(self._iterations, dtype=float)
         times = np.asarray(self._times, dtype=float)
         return {
-            "controller": self.name, "solver": self.solver_name,
+            "controller": self.name, "solver": self.solver_name, "fallback": self.fallback,
             "solver_info": _jsonable(self.solver.info()),
             "N": p.N, "Q_diag": np.diag(p.Q).tolist(), "R_diag": np.diag(p.R).tolist(),
             "u_min": p.lb[: p.nu].tolist(), "u_max": p.ub[: p.nu].tolist(),
