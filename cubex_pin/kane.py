@@ -215,10 +215,9 @@ def kane_matrix_form(params: CubeParams, R: np.ndarray, u: np.ndarray, u_dot: np
     for k in range(3):
         bodies.append((p.m_w, p.r_wheels[k], p.I_wheel(k), -torque[k] * np.eye(3)[k]))
     residual = np.zeros(6)
-    for (mass, r_k, I_k, T_k), J_w in zip(bodies, kane_jacobians(variant.wheel_axis_sign)):
-        # wheel angular velocity from the CORRECT kinematics (Table 4.2); J_w only projects
-        J_true = J_w.copy()
-        J_true[:, 3:] = np.abs(J_true[:, 3:]) * -1.0
+    # the motion itself follows Table 4.2 (J_true); the variant's J_w only projects
+    for (mass, r_k, I_k, T_k), J_w, J_true in zip(bodies, kane_jacobians(variant.wheel_axis_sign),
+                                                   kane_jacobians(-1)):
         omega_k = J_true @ u
         omega_k_dot = J_true @ u_dot  # component rates in B (J is constant in B)
         frame_rate = omega_k if variant.gyroscopic_frame == "body" else omega_c

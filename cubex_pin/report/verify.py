@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import importlib.metadata
 import json
 import platform
@@ -41,8 +42,6 @@ def param_table(params: CubeParams) -> list[dict]:
 def build_report(params: CubeParams, n_states: int = 300, seed: int = 2017,
                  figures: bool = True) -> Report:
     """Run all checks for ``params``; nothing is written."""
-    import importlib
-
     ctx = ModelContext(params, n_states=n_states, seed=seed)
     sections: list[Section] = model_sections(ctx)
     if figures:
