@@ -18,7 +18,7 @@ import control
 import numpy as np
 import pinocchio as pin
 
-from .errors import ParameterError
+from .errors import DimensionError, ParameterError
 from .kane import EdgeModel, KaneCube
 from .kinematics import Q_inverse, Q_matrix, equilibrium_euler, rotation_from_euler, skew
 from .params import CubeParams
@@ -242,3 +242,25 @@ def discrete_model(params: CubeParams, system: str, *, method: str = "analytic",
         raise ParameterError(f"method = {method!r}: expected 'analytic', 'pinocchio' or "
                              "'printed'")
     return model.discretize(params.Ts if Ts is None else Ts)
+
+
+def offset_state(nx: int, deg: float = 2.0) -> np.ndarray:
+    """The thesis' initial offset as a deviation state of size ``nx``, at rest.
+
+    Edge (nx = 2, or 3 with the wheel speed): beta = ``deg`` (9.1.1).  Corner
+    (nx = 6, or 9): ``deg`` on theta and psi (the thesis gives no value for
+    9.2.1/9.3.1; the MPC tests, the report and the ``corner-offset`` scenario use it).
+
+    Raises
+    ------
+    DimensionError
+        For any other nx.
+    """
+    x0 = np.zeros(nx)
+    if nx in (2, 3):
+        x0[0] = np.deg2rad(deg)
+    elif nx in (6, 9):
+        x0[1] = x0[2] = np.deg2rad(deg)
+    else:
+        raise DimensionError(f"nx = {nx}: expected 2 or 3 (edge) or 6 or 9 (corner)")
+    return x0

@@ -27,11 +27,8 @@ from typing import Any, Mapping
 import numpy as np
 
 from .errors import ParameterError, ParamsFileError
+from .tomlfile import read_toml
 
-try:  # Python >= 3.11
-    import tomllib
-except ModuleNotFoundError:  # pragma: no cover - Python 3.10
-    import tomli as tomllib  # type: ignore[no-redef]
 
 RPM_TO_RAD_S = 2.0 * math.pi / 60.0
 
@@ -316,16 +313,7 @@ def load_params(path: str | Path | None = None, *, warn: bool = True) -> CubePar
     if path is None:
         params = CubeParams()
     else:
-        path = Path(path)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise ParamsFileError(f"cannot read parameter file {str(path)!r}: "
-                                  f"{exc.strerror or exc}") from None
-        try:
-            values = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise ParamsFileError(f"{path}: not valid TOML: {exc}") from None
+        values = read_toml(path, ParamsFileError, "parameter file")
         params = params_from_mapping(values, source=str(path))
     if warn:
         for message in params.consistency_warnings():

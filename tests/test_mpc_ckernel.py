@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from cubex_pin.errors import CompilerNotFound, DivergenceError, StateError
-from cubex_pin.linearize import discrete_model
+from cubex_pin.linearize import discrete_model, offset_state
 from cubex_pin.mpc import FastDualGradient, MPCController, build_problem, get_solver
 from cubex_pin.mpc.ckernel import (CompiledDualGradient, find_compiler, generate_c_source)
 from cubex_pin.params import CubeParams
@@ -41,12 +41,7 @@ def problem(request):
 
 def scenario_state(problem) -> np.ndarray:
     """Section 9.3.1: 2 deg offset (corner: on theta and psi)."""
-    x0 = np.zeros(problem.nx)
-    if problem.nx == 2:
-        x0[0] = np.deg2rad(2.0)
-    else:
-        x0[1] = x0[2] = np.deg2rad(2.0)
-    return x0
+    return offset_state(problem.nx)
 
 
 def compare_closed_loop(problem, c_solver, np_solver, steps: int) -> float:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from cubex_pin.errors import DivergenceError, ProblemError
-from cubex_pin.linearize import discrete_model
+from cubex_pin.linearize import discrete_model, offset_state
 from cubex_pin.mpc.dual_gradient import (FastDualGradient, band, cholesky_factor, dual_hessian,
                                          full_preconditioner, lipschitz_constant)
 from cubex_pin.mpc.flops import (THESIS_TABLE_9_1, THESIS_TABLE_9_2, implementation_flops,
@@ -22,12 +22,7 @@ TIGHT_TOL = 1e-9
 
 def scenario_state(problem) -> np.ndarray:
     """Section 9.3.1: start from a 2 deg offset (corner: on theta and psi)."""
-    x0 = np.zeros(problem.nx)
-    if problem.nx == 2:
-        x0[0] = np.deg2rad(2.0)
-    else:
-        x0[1] = x0[2] = np.deg2rad(2.0)
-    return x0
+    return offset_state(problem.nx)
 
 
 def sensitivity(problem) -> float:

@@ -34,18 +34,13 @@ import copy
 import dataclasses
 import difflib
 import math
-import sys
 import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
 from ..errors import ParameterError
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - Python 3.10
-    import tomli as tomllib
+from ..tomlfile import read_toml
 
 SYSTEMS = ("edge", "corner")
 WARM_STARTS = ("previous", "shift", "cold")
@@ -416,16 +411,7 @@ def load_scenario(path: str | Path) -> CompareScenario:
     ScenarioError
         If the file cannot be read, is not valid TOML, or fails validation.
     """
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ScenarioError(f"cannot read scenario file {str(path)!r}: "
-                            f"{exc.strerror or exc}") from None
-    try:
-        values = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    values = read_toml(path, ScenarioError, "scenario file")
     return scenario_from_mapping(values, where=str(path), source=str(path))
 
 

@@ -201,7 +201,7 @@ def linear_evidence(ctx: ModelContext) -> dict[str, float]:
 
 def mpc_errata(params) -> list[Erratum]:
     """Errata of Algorithm 1, (3.59) and Tables 9.1/9.2, with evidence."""
-    from ..linearize import discrete_model
+    from ..linearize import discrete_model, offset_state
     from ..mpc import FastDualGradient, build_problem, full_preconditioner, lipschitz_constant
     from ..mpc.flops import THESIS_TABLE_9_1, THESIS_TABLE_9_2, theta
 
@@ -213,11 +213,11 @@ def mpc_errata(params) -> list[Erratum]:
         "runs; the thesis' own code (Appendix B) iterates until norm(D*w − d, Inf) <= 1e-5.",
         "none on the thesis' results; an implementation taken from the listing would return "
         "the warm start unchanged.")]
-    problem = build_problem(discrete_model(params, "corner"))
+    model = discrete_model(params, "corner")
+    problem = build_problem(model)
     upper = full_preconditioner(problem, convention="matlab-upper")
     L_needed = lipschitz_constant(problem, upper)
-    x0 = np.zeros(problem.nx)
-    x0[1] = x0[2] = np.deg2rad(2.0)
+    x0 = offset_state(model.nx)
     run = FastDualGradient(problem, "custom", P=upper, L=1.0, warm_start="cold",
                            on_divergence="status").solve(x0)
     out.append(Erratum(
