@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import CompilerNotFound
+from ..jsonable import jsonable
 from .metrics import SolverSummary, Target, evaluate_targets, summarize
 from .plots import write_plots
 from .run import ComparisonRun
@@ -85,28 +86,12 @@ def cpu_info() -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------- JSON
-def _clean(value: Any) -> Any:
-    """JSON-friendly: numpy scalars and arrays to Python, non-finite floats to None."""
-    if isinstance(value, dict):
-        return {str(k): _clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _clean(value.tolist())
-    if isinstance(value, (np.integer,)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        value = float(value)
-        return value if math.isfinite(value) else None
-    return value
-
-
 def results_dict(run: ComparisonRun, rows: list[SolverSummary], targets: list[Target],
                  plots: dict[str, str], cpu: dict[str, Any]) -> dict[str, Any]:
     """The content of results.json."""
     p = run.problem
     ref = run.reference_check
-    return _clean({
+    return jsonable({
         "system": run.scenario.system,
         "generated": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "versions": package_versions(),

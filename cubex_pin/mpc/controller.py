@@ -8,6 +8,7 @@ import numpy as np
 
 from ..controller import check_state
 from ..errors import CompilerNotFound, SolverError
+from ..jsonable import jsonable
 from ..linearize import LinearModel
 from .problem import CONVERGED, FAILED, MPCProblem, SolveResult, build_problem
 from .reference import QPSolver, get_solver
@@ -107,7 +108,7 @@ class MPCController:
         times = np.asarray(self._times, dtype=float)
         return {
             "controller": self.name, "solver": self.solver_name, "fallback": self.fallback,
-            "solver_info": _jsonable(self.solver.info()),
+            "solver_info": jsonable(self.solver.info()),
             "N": p.N, "Q_diag": np.diag(p.Q).tolist(), "R_diag": np.diag(p.R).tolist(),
             "u_min": p.lb[: p.nu].tolist(), "u_max": p.ub[: p.nu].tolist(),
             "solves": self._solves, "not_converged": self._not_converged,
@@ -116,16 +117,3 @@ class MPCController:
             "solve_time_median_s": float(np.median(times)) if times.size else None,
             "last_status": None if self.last_result is None else self.last_result.status,
         }
-
-
-def _jsonable(d: dict[str, Any]) -> dict[str, Any]:
-    out = {}
-    for key, value in d.items():
-        if isinstance(value, (np.floating, np.integer)):
-            value = value.item()
-        elif isinstance(value, np.ndarray):
-            value = value.tolist()
-        elif not isinstance(value, (str, int, float, bool, type(None), list, dict)):
-            value = str(value)
-        out[key] = value
-    return out

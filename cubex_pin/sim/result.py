@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ParameterError
+from ..jsonable import jsonable
 from ..motor import Saturation
 
 #: How long before a fall a back-EMF saturation counts as "at the limit before the fall" (s).
@@ -186,7 +186,7 @@ class SimulationResult:
         record = dict(self.summary())
         record.update(extra or {})
         record["config"] = self.metadata
-        Path(path).write_text(json.dumps(_jsonable(record), indent=2, allow_nan=False) + "\n",
+        Path(path).write_text(json.dumps(jsonable(record), indent=2, allow_nan=False) + "\n",
                               encoding="utf-8")
 
     def trajectory_columns(self) -> dict[str, np.ndarray]:
@@ -240,22 +240,3 @@ class SimulationResult:
 def _round_time(t: float | None) -> float | None:
     """A time k Ts without the floating-point tail of the product (ns resolution)."""
     return None if t is None else round(t, 9)
-
-
-def _jsonable(value: Any) -> Any:
-    """Plain JSON values: numpy scalars and arrays converted, non-finite floats as None."""
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, (np.bool_, bool)):
-        return bool(value)
-    if isinstance(value, (np.integer, int)):
-        return int(value)
-    if isinstance(value, (np.floating, float)):
-        return float(value) if math.isfinite(value) else None
-    if value is None or isinstance(value, str):
-        return value
-    return str(value)  # e.g. an enum or a path in a controller's info()
