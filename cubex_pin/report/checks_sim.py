@@ -42,13 +42,18 @@ def _conservation_checks(params: CubeParams, title: str) -> list[Check]:
     ]
 
 
+#: the thesis' LQR scenarios and Section 7's falls; whether each should fall is the
+#: scenario's own ``expect_fall``
+REPORTED_SCENARIOS = ("edge-2deg", "corner-offset", "corner-push", "corner-cog-fall",
+                      "edge-cog-fall")
+
+
 def _scenario_rows(params: CubeParams, title: str) -> tuple[list[Check], Table, dict, Figure]:
     checks, rows, data = [], [], {}
-    expectations = {"edge-2deg": False, "corner-offset": False, "corner-push": False,
-                    "corner-cog-fall": True, "edge-cog-fall": True}
     fall_result = None
-    for name, should_fall in expectations.items():
+    for name in REPORTED_SCENARIOS:
         scenario = SCENARIOS[name]
+        should_fall = scenario.expect_fall
         result = scenario.run(params)
         summary = result.summary()
         data[name] = summary
