@@ -116,9 +116,8 @@ class PinocchioCube:
     def q_from_euler(self, E, wheel_angles=None) -> np.ndarray:
         """Configuration from ZXZ Euler angles (corner) or theta (edge: E = (0, theta, 0))."""
         E = np.asarray(E, dtype=float)
-        if self.system == "edge":
-            if E.shape == ():
-                E = np.array([0.0, float(E), 0.0])
+        if self.system == "edge" and E.shape == ():
+            E = np.array([0.0, float(E), 0.0])
         return self.q_from_rotation(rotation_from_euler(E), wheel_angles)
 
     def rotation(self, q: np.ndarray) -> np.ndarray:
