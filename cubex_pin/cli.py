@@ -17,12 +17,13 @@ import argparse
 import sys
 import warnings
 
-from .commands import (bench, calibrate, compare, export_mjcf, log, run, simulate, verify,
+from .commands import (bench, calibrate, cog, compare, export_mjcf, log, run, simulate, verify,
                        virtual_cube)
 from .errors import CubexError
 
 #: the sub-commands, in the order shown by --help
-COMMANDS = (verify, simulate, compare, bench, calibrate, run, virtual_cube, log, export_mjcf)
+COMMANDS = (verify, simulate, cog, compare, bench, calibrate, run, virtual_cube, log,
+            export_mjcf)
 
 
 class _Parser(argparse.ArgumentParser):

@@ -61,8 +61,12 @@ class Setpoint(Protocol):
     def reset(self) -> None:
         """Start a run."""
 
-    def __call__(self, t_s: float, estimate: Estimate) -> np.ndarray:
-        """Equilibrium angles: E_eq (corner) or (theta_eq,) (edge), rad."""
+    def __call__(self, readings: Readings, estimate: Estimate) -> np.ndarray:
+        """Equilibrium angles: E_eq (corner) or (theta_eq,) (edge), rad.
+
+        ``readings`` carries what the drivers applied over the last period
+        (a centre-of-gravity finder needs the current, :mod:`cubex_pin.cog`).
+        """
 
 
 class FixedSetpoint:
@@ -83,7 +87,7 @@ class FixedSetpoint:
     def reset(self) -> None:
         pass
 
-    def __call__(self, t_s: float, estimate: Estimate) -> np.ndarray:
+    def __call__(self, readings: Readings, estimate: Estimate) -> np.ndarray:
         return self.equilibrium
 
 
@@ -190,7 +194,7 @@ class ClosedLoop:
         fell, fall_time, k = False, None, 0
         while True:
             estimate = estimator(readings)
-            equilibrium = setpoint(readings.t_s, estimate)
+            equilibrium = setpoint(readings, estimate)
             x = deviation(estimate, equilibrium, self.wheel_states)
             request = np.asarray(controller(x), dtype=float).reshape(-1)
             if request.shape != (n,):

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from .. import validate
+from ..cog import FINDERS
 from ..controllers import CONTROLLERS
 from ..errors import ParameterError
 from ..linearize import equilibrium
@@ -48,6 +49,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--cog-offset-mm", metavar="X,Y,Z",
                         help="the plant's true mass-centre offset (mm, body frame); the "
                              "controller keeps the nominal parameters")
+    parser.add_argument("--cog-finder", choices=FINDERS, default="none",
+                        help="centre-of-gravity finder as the setpoint stage (Chapter 7): "
+                             "gradient (edge, (7.1)-(7.3)), projection ((7.6)-(7.7)), "
+                             "orthogonal (Algorithm 2, (7.14)), orthogonal-7.16, or offset-free "
+                             "(disturbance estimate + zero-current target); default none")
+    parser.add_argument("--cog-gain", type=float, metavar="C",
+                        help="the finder's tuning factor (default: the finder's; see "
+                             "`cubex cog` for the stable range)")
     parser.add_argument("--controller-knows-cog", action="store_true",
                         help="design the controller on the true (offset) parameters, as a "
                              "perfect offset finder would")
@@ -139,6 +148,10 @@ def build_config(args: argparse.Namespace, params) -> tuple[SimulationConfig, st
             values = parse_numbers(args.push, (4, 5), "--push", "s, N m, N m, N m[, s]")
             changes["push"] = Push(values[0], tuple(values[1:4]),
                                    values[4] if len(values) == 5 else 0.02)
+    if args.cog_finder != "none":
+        changes["cog_finder"] = args.cog_finder
+    if args.cog_gain is not None:
+        changes["cog_gain"] = args.cog_gain
     if args.controller_knows_cog:
         changes["design_on_plant"] = True
     if args.engine != "pinocchio":
@@ -175,6 +188,10 @@ def _check_effects(config: SimulationConfig, params) -> None:
     if config.wheel_states and config.controller == "none":
         raise ParameterError("--wheel-states has no effect with --controller none (it changes "
                              "the controller's design model)")
+
+
+def _mm(vector) -> str:
+    return "(" + ", ".join(f"{1e3 * v:.2f}" for v in vector) + ")"
 
 
 def _fmt_time(t) -> str:
@@ -242,6 +259,14 @@ def _print_summary(config: SimulationConfig, scenario: str | None, result, wall:
               f"{est['tilt_error_rms_deg']:.3f} deg (max {est['tilt_error_max_deg']:.3f}), rate "
               f"error RMS {est['rate_error_rms_rad_s']:.4f} rad/s"
               + (f"; calibration: {est['calibration']}" if "calibration" in est else ""))
+    cog = summary.get("cog")
+    if cog is not None:
+        when = ("not converged" if not cog["converged"]
+                else f"converged at {cog['converged_time_s']:.2f} s")
+        print(f"  cog finder {cog['finder']} (gain {cog['gain']:g} {cog['gain_unit']}): {when}; "
+              f"r_cb estimated {_mm(cog['r_cb_estimated_m'])} mm, true "
+              f"{_mm(cog['r_cb_true_m'])} mm ({cog['r_cb_direction_error_deg']:.3f} deg apart); "
+              f"mean |i| over the last 10 s {cog['mean_abs_current_last_10s_A']:.4f} A")
     verdict = summary["verdict"]
     if result.fell:
         emf = summary["first_back_emf_limit_time_s"]

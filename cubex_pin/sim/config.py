@@ -10,6 +10,7 @@ from typing import Any
 from .. import validate
 from ..controllers.base import Controller
 from ..controllers.factory import CONTROLLERS
+from ..cog import FINDERS, finder_class
 from ..errors import ParameterError
 from ..loop import Estimator
 from .backend import Push
@@ -75,6 +76,15 @@ class SimulationConfig:
     design_on_plant : bool
         Design the controller on the plant's true parameters instead (what a
         perfect offset finder of Chapter 7 would achieve).
+    cog_finder : str
+        The setpoint stage: ``"none"`` (the nominal equilibrium) or a
+        centre-of-gravity finder of :data:`cubex_pin.cog.FINDERS`.
+    cog_gain : float, optional
+        The finder's tuning factor (default: the finder's ``default_gain``).
+    cog_gravity_error_rad : sequence, optional
+        An error of the gravity direction the finder alone is given (rad, added
+        to the angles it sees): a misaligned accelerometer (see
+        :class:`~cubex_pin.cog.FinderSetpoint`).
     push : Push, optional
         Must start before the end of the run, act on the system (the edge feels
         only the X component) and stay within :data:`MAX_PUSH_TORQUE_NM`.
@@ -128,6 +138,9 @@ class SimulationConfig:
     initial_wheel_speeds_rad_s: tuple[float, ...] | None = None
     cog_offset_m: tuple[float, float, float] | None = None
     design_on_plant: bool = False
+    cog_finder: str = "none"
+    cog_gain: float | None = None
+    cog_gravity_error_rad: tuple[float, ...] | None = None
     push: Push | None = None
     noise: NoiseLevels | None = None
     sensor_lag_s: float | None = None
@@ -175,6 +188,23 @@ class SimulationConfig:
         elif self.estimator is not None and (self.noise is not None or self.sensor_lag_s):
             raise ParameterError("give either a custom estimator or noise/sensor_lag_s, not both")
         validate.choice("engine", self.engine, ENGINES)
+        validate.choice("cog finder", self.cog_finder, FINDERS)
+        if self.cog_gain is not None:
+            if self.cog_finder == "none":
+                raise ParameterError(f"cog gain = {self.cog_gain!r} has no effect without a "
+                                     f"cog finder (one of {FINDERS[1:]})")
+            object.__setattr__(self, "cog_gain",
+                               finder_class(self.cog_finder).check_gain(self.cog_gain))
+        if self.cog_gravity_error_rad is not None:
+            if self.cog_finder == "none":
+                raise ParameterError("cog_gravity_error_rad has no effect without a cog finder")
+            object.__setattr__(self, "cog_gravity_error_rad", validate.finite_vector(
+                self.cog_gravity_error_rad, n, "cog_gravity_error_rad", "rad"))
+        if self.cog_finder != "none" and self.system not in finder_class(
+                self.cog_finder).systems:
+            raise ParameterError(f"cog finder {self.cog_finder!r} is defined for "
+                                 f"{finder_class(self.cog_finder).systems}, not the "
+                                 f"{self.system!r} system")
         if self.calibration is not None and not isinstance(self.estimator, str):
             raise ParameterError(f"calibration = {self.calibration!r} has no effect without "
                                  "an IMU estimator (madgwick, mahony or ekf)")

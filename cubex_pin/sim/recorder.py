@@ -26,10 +26,12 @@ class SimRecorder:
         Gives the setpoint error (tilt of the controller's model mass centre).
     wheel_states : bool
         Whether the controller's state includes the wheel speeds.
+    moving_setpoint : bool
+        The setpoint stage moves the equilibrium (a centre-of-gravity finder).
     """
 
     def __init__(self, rows: int, nq: int, nv: int, n: int, nx: int, state_map: StateMap,
-                 wheel_states: bool) -> None:
+                 wheel_states: bool, moving_setpoint: bool = False) -> None:
         z = np.zeros
         self.t = z(rows)
         self.q, self.v = z((rows, nq)), z((rows, nv))
@@ -42,6 +44,9 @@ class SimRecorder:
         self.n = n
         self.state_map = state_map
         self.wheel_states = wheel_states
+        #: a setpoint stage that moves the equilibrium (a centre-of-gravity finder): the
+        #: setpoint error is then measured from the live setpoint
+        self.moving_setpoint = moving_setpoint
 
     def record(self, k: int, readings: Readings, estimate: Estimate,
                equilibrium: np.ndarray, x: np.ndarray, request: np.ndarray) -> None:
@@ -55,7 +60,8 @@ class SimRecorder:
         self.x[k], self.xm[k] = x_true, x
         self.i_req[k] = request
         self.tilt[k] = readings.truth.tilt_rad
-        self.err[k] = self.state_map.setpoint_error(obs)
+        self.err[k] = self.state_map.setpoint_error(
+            obs, equilibrium if self.moving_setpoint else None)
 
     def record_outcome(self, k: int, readings: Readings) -> None:
         out = readings.applied

@@ -125,6 +125,11 @@ class SimulationResult:
     #: what the estimator cost: errors of the state the controller saw
     #: (:func:`cubex_pin.sim.sensing.estimation_summary`); None for the true state
     estimation: dict[str, Any] | None = None
+    #: what a centre-of-gravity finder achieved (:func:`cubex_pin.cog.summary.cog_summary`);
+    #: None without a finder
+    cog: dict[str, Any] | None = None
+    #: the finder's r̂_cb per period (m, body frame), shape (N+1, 3); None without a finder
+    cog_r_cb: np.ndarray | None = None
 
     # ------------------------------------------------------------ metrics
     @property
@@ -214,6 +219,7 @@ class SimulationResult:
             "verdict": self.verdict,
             "controller": self.controller_info,
             **({} if self.estimation is None else {"estimation": self.estimation}),
+            **({} if self.cog is None else {"cog": self.cog}),
         }
 
     # ------------------------------------------------------------- output

@@ -64,7 +64,9 @@ from ..errors import (DimensionError, IntegrationError, IntegrationWarning, Para
                       StateError, SolverNotFound)
 from ..kinematics import Q_matrix, wrap_angle
 from ..linearize import discrete_model
-from ..loop import ClosedLoop, Estimator, FixedSetpoint, has_wheel_states
+from ..cog import FinderSetpoint, make_finder
+from ..cog.summary import cog_summary
+from ..loop import ClosedLoop, Estimator, FixedSetpoint, Setpoint, has_wheel_states
 from ..params import CubeParams
 from ..sensor_params import SensorParams
 from .backend import SimBackend
@@ -177,8 +179,8 @@ class Simulator:
                                       push=config.push, fall_tilt_rad=fall_tilt,
                                       sensors=None if self.imu is None else self.imu.sensors)
         self.estimator = self._estimator()
-        self.loop = ClosedLoop(self.backend, self.estimator,
-                               FixedSetpoint(self.model.x_equilibrium), self.controller,
+        self.setpoint = self._setpoint()
+        self.loop = ClosedLoop(self.backend, self.estimator, self.setpoint, self.controller,
                                steps=self.n_steps, stop_on_fall=config.stop_on_fall)
         self.q0, self.v0 = self.initial_state()
 
@@ -262,6 +264,14 @@ class Simulator:
                                lag_s=cfg.sensor_lag_s, seed=cfg.seed)
         return TrueState()
 
+    def _setpoint(self) -> Setpoint:
+        """The nominal equilibrium, or a centre-of-gravity finder on the nominal parameters."""
+        cfg = self.config
+        if cfg.cog_finder == "none":
+            return FixedSetpoint(self.model.x_equilibrium)
+        return FinderSetpoint(make_finder(cfg.cog_finder, self.design_params, self.model,
+                                          cfg.cog_gain), cfg.cog_gravity_error_rad)
+
     def initial_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Pinocchio (q, v) of the configured initial condition."""
         cfg = self.config
@@ -298,7 +308,8 @@ class Simulator:
         """
         cfg, plant, model = self.config, self.plant, self.model
         recorder = SimRecorder(self.n_steps + 1, plant.cube.nq, plant.nv, plant.n, model.nx,
-                               self.state_map, self.loop.wheel_states)
+                               self.state_map, self.loop.wheel_states,
+                               moving_setpoint=isinstance(self.setpoint, FinderSetpoint))
         self.loop.recorder = recorder
         try:
             outcome = self.loop.run((self.q0.copy(), self.v0.copy()))
@@ -327,6 +338,9 @@ class Simulator:
                                  full_current_speed_rad_s=motor.full_current_speed,
                                  settle_band_deg=cfg.settle_band_deg, metadata=metadata)
         runaway(result, self._relative_speed_bound(), self.substeps)
+        if isinstance(self.setpoint, FinderSetpoint):
+            result.cog = cog_summary(result, self.setpoint, self.plant_params.com)
+            result.cog_r_cb = self.setpoint.r_cb_history()[:outcome.periods]
         if self.imu is not None or cfg.noise is not None or cfg.sensor_lag_s:
             flags = None if self.imu is None else self.estimator.flags.as_dict()
             result.estimation = estimation_summary(result, self.model.x_equilibrium, flags)

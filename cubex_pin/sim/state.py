@@ -124,9 +124,21 @@ class StateMap:
         """
         return self._tilt(obs, self.com_true, self.theta_true)
 
-    def setpoint_error(self, obs: Observation) -> float:
-        """Tilt of the controller's model mass centre from the vertical (rad): 0 at its setpoint."""
-        return self._tilt(obs, self.com_nominal, self.theta_nominal)
+    def setpoint_error(self, obs: Observation, equilibrium: np.ndarray | None = None) -> float:
+        """Tilt from the controller's setpoint (rad): 0 at its setpoint.
+
+        Without ``equilibrium``: the tilt of the controller's model mass centre
+        from the vertical.  With the setpoint's angles (a centre-of-gravity
+        finder moves them): the angle between the vertical as the body sees it
+        now and at the setpoint, which is the same number for the nominal
+        equilibrium, where the model's mass centre is straight up.
+        """
+        if equilibrium is None:
+            return self._tilt(obs, self.com_nominal, self.theta_nominal)
+        if self.system == "edge":
+            return float(abs(wrap_angle(obs.angles[0] - float(equilibrium[0]))))
+        up_at_setpoint = Rotation.from_euler("ZXZ", equilibrium).as_matrix()[2]
+        return float(np.arccos(np.clip(obs.R[2] @ up_at_setpoint, -1.0, 1.0)))
 
     def _tilt(self, obs: Observation, com: np.ndarray, theta0: float) -> float:
         if self.system == "edge":
