@@ -578,3 +578,11 @@ def test_fuzz_decoder_with_100k_inputs():
     # and more than 3 (Poisson tail 4e-4) would mean the CRC is weaker than specified.
     assert decoder.stats.crc_errors > 10_000
     assert undetected <= 3, undetected
+
+
+def test_decoder_stats_as_dict_holds_only_the_counters():
+    """Every value an int counter (the ERROR_COUNTERS class constant is not a counter)."""
+    stats = P.FrameDecoder().stats.as_dict()
+    assert "ERROR_COUNTERS" not in stats
+    assert all(isinstance(v, int) for v in stats.values())
+    assert set(P.DecoderStats.ERROR_COUNTERS) <= set(stats)

@@ -131,3 +131,101 @@ def test_readme_free_floor_slip_and_lift():
     assert round(100 * below["max_cone_ratio"]) <= 26  # "at most 26 % used"
     lifts = [r["max_lift_mm"] for r in push_study([0.0285, 0.03], 0.2)]
     assert max(lifts) < 2e-3  # "never lifts off by more than 2 µm"
+
+
+# ------------------------------------------------------------ centre-of-gravity finders
+def _cog_table() -> list[list[str]]:
+    start = README.index("| system | finder | stable gains (linearized) |")
+    rows = []
+    for line in README[start:].splitlines()[2:]:
+        if not line.startswith("|"):
+            break
+        rows.append([c.strip() for c in line.strip("|").split("|")])
+    return rows
+
+
+def _cog_rows():
+    """(system, finder name, stable gains cell, tau cell, converged cell, rest cell) per finder."""
+    out = []
+    for system, finder, gains, _gain, tau, conv, rest in _cog_table():
+        names = re.findall(r"`([^`]+)`", finder)
+        parts = [[p.strip() for p in cell.split(" / ")] for cell in (gains, tau, conv, rest)]
+        for k, name in enumerate(names):
+            cells = [p[k] if len(p) > 1 else p[0] for p in parts]
+            out.append((system, name, *cells))
+    return out
+
+
+def test_readme_cog_table_lists_every_finder():
+    from cubex_pin.cog.study import finders_for
+
+    rows = _cog_rows()
+    for system in ("corner", "edge"):
+        assert sorted(n for s, n, *_ in rows if s == system) == sorted(finders_for(system))
+
+
+@pytest.mark.parametrize("row", _cog_rows(), ids=lambda r: f"{r[0]}-{r[1]}")
+def test_readme_cog_linearized_figures(row):
+    """Each printed range end brackets the true edge, tau and the rest current are as printed."""
+    import math
+
+    import numpy as np
+
+    from cubex_pin.cog.convergence import loop_model, rest_current, spectrum
+    from cubex_pin.cog.study import GRAVITY_ERROR_DEG, OFFSETS_M
+
+    system, name, gains, tau, _conv, rest = row
+    p = CubeParams()
+    offset = OFFSETS_M[system]
+    r_true = np.asarray(p.replace(cog_offset=offset).com)
+
+    def rho(gain=None):
+        return spectrum(loop_model(name, p, system, offset, gain=gain), r_true, 0.016).rho
+
+    if gains == "none":
+        assert tau == "diverges" and rho() > 1.0
+        return
+    high = re.fullmatch(r"\(0, ([0-9.]+)\]", gains).group(1)
+    if high == "1":  # the offset-free filter's own limit (lambda <= 1), not a stability edge
+        assert rho(1.0) < 1.0
+    else:
+        half_unit = 0.5 * 10 ** -len(high.split(".")[1])
+        assert rho(float(high) - half_unit) < 1.0 < rho(float(high) + half_unit)
+    assert tau == f"{-0.016 / math.log(rho()):.3f}"
+    if rest != "—":
+        error = np.zeros(3 if system == "corner" else 1)
+        error[1 if system == "corner" else 0] = math.radians(GRAVITY_ERROR_DEG)
+        u = np.linalg.norm(rest_current(name, p, system, offset, gravity_bias_rad=error))
+        printed = rest.split(" A")[0]
+        assert printed == ("0" if u < 1e-9 else f"{u:.2f}")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("row", _cog_rows(), ids=lambda r: f"{r[0]}-{r[1]}")
+def test_readme_cog_simulated_convergence_times(row):
+    from cubex_pin.cog.study import simulate_finder
+
+    system, name, _gains, _tau, conv, _rest = row
+    check = simulate_finder(system, name, None, CubeParams())
+    assert conv == ("falls" if check.fell else f"{check.converged_time_s:.2f}")
+
+
+@pytest.mark.slow
+def test_readme_cog_two_minute_runs(tmp_path):
+    import json
+
+    from cubex_pin.cli import main
+
+    for argv, conv, wheel in ((["--system", "corner", "--cog-offset-mm", "2,-2,0",
+                                "--cog-finder", "orthogonal"], "converges at 5.17 s",
+                               "wheels peak at 114 rad/s"),
+                              (["--system", "edge", "--cog-offset-mm", "0,2,0", "--cog-finder",
+                                "gradient"], "converges at\n3.23 s", "wheels below 46 rad/s")):
+        out = tmp_path / argv[1]
+        assert main(["simulate", *argv, "--duration", "120", "--no-plots", "--out",
+                     str(out)]) == 0
+        cog = json.loads((out / "result.json").read_text())["cog"]
+        assert conv in README and wheel in README
+        assert f"{cog['converged_time_s']:.2f} s" in conv
+        speed = cog["max_abs_wheel_speed_rad_s"]
+        assert (f"{speed:.0f} rad/s" in wheel) if "peak" in wheel else speed < 46

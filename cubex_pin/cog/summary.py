@@ -42,8 +42,16 @@ def converged_time(t: np.ndarray, current: np.ndarray, Ts: float) -> float | Non
     return float(t[first + rows - 1])
 
 
-def direction_error_deg(a: np.ndarray, b: np.ndarray) -> float:
-    """Angle between two vectors (deg), computed with atan2 (accurate near zero)."""
+def direction_error_deg(a: np.ndarray, b: np.ndarray, system: str = "corner") -> float:
+    """Angle between two vectors (deg), computed with atan2 (accurate near zero).
+
+    The edge tips in the Y_B-Z_B plane, so only those components are compared
+    (the x component of r_cb is not observable there).
+    """
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if system == "edge":
+        a, b = a[1:], b[1:]
+        return float(np.degrees(np.arctan2(abs(a[0] * b[1] - a[1] * b[0]), float(a @ b))))
     return float(np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b)), float(a @ b))))
 
 
@@ -66,7 +74,8 @@ def cog_summary(result, setpoint: FinderSetpoint, r_cb_true_m: np.ndarray) -> di
         "gain_unit": finder.gain_unit,
         "r_cb_true_m": [float(v) for v in r_cb_true_m],
         "r_cb_estimated_m": [float(v) for v in estimate],
-        "r_cb_direction_error_deg": direction_error_deg(np.asarray(r_cb_true_m), estimate),
+        "r_cb_direction_error_deg": direction_error_deg(r_cb_true_m, estimate,
+                                                        finder.model.system),
         "converged": settled is not None,
         "converged_time_s": settled,
         "converged_current_A": CONVERGED_CURRENT_A,

@@ -18,7 +18,7 @@ type, length and field ranges are all valid.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import ClassVar
 
 from ..errors import ParameterError, ProtocolError
@@ -235,7 +235,8 @@ class DecoderStats:
         return sum(getattr(self, name) for name in self.ERROR_COUNTERS)
 
     def as_dict(self) -> dict[str, int]:
-        return {name: getattr(self, name) for name in self.__dataclass_fields__}
+        # dataclasses.fields, not __dataclass_fields__, which also lists ERROR_COUNTERS
+        return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
 class FrameDecoder:
