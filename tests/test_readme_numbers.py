@@ -229,3 +229,51 @@ def test_readme_cog_two_minute_runs(tmp_path):
         assert f"{cog['converged_time_s']:.2f} s" in conv
         speed = cog["max_abs_wheel_speed_rad_s"]
         assert (f"{speed:.0f} rad/s" in wheel) if "peak" in wheel else speed < 46
+
+
+# ------------------------------------------------------------ published sweeps
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "sweeps"
+
+
+@pytest.mark.slow
+def test_readme_region_of_attraction():
+    from cubex_pin.sweep import load_spec, run_sweep
+
+    rows = run_sweep(load_spec(EXAMPLES / "corner-roa.toml"), workers=2).rows
+    assert len(rows) == 216 and all(r["status"] == "ok" for r in rows)
+
+    def recovered(tilt):
+        return sum(1 for r in rows if r["initial_tilt_deg"] == tilt and not r["fell"])
+
+    counts = (recovered(2.5), recovered(2.75), recovered(3.0))
+    flat = " ".join(README.split())  # the README's line breaks and list indents
+    assert (f"every direction recovers from 2.5°, {counts[1]} of 24 from 2.75°, "
+            f"{'none' if counts[2] == 0 else counts[2]} from 3°") in flat
+    assert counts[0] == 24
+
+
+@pytest.mark.slow
+def test_readme_cog_gain_sweep():
+    from cubex_pin.sweep import load_spec, run_sweep
+
+    rows = run_sweep(load_spec(EXAMPLES / "corner-cog-gains.toml"), workers=2).rows
+    by_gain: dict = {}
+    for r in rows:
+        by_gain.setdefault(r["cog_gain"], []).append(r)
+    for gain in (0.005, 0.02, 0.1):
+        assert all(r["cog_converged"] and not r["fell"] for r in by_gain[gain])
+    assert all(r["fell"] for r in by_gain[0.3])
+    times = [next(r["cog_converged_time_s"] for r in by_gain[g]
+                  if list(r["cog_offset_mm"]) == [2, -2, 0]) for g in (0.005, 0.02, 0.1)]
+    flat = " ".join(README.split())
+    assert "(for (2, −2, 0) mm at {:.1f}, {:.1f} and {:.1f} s)".format(*times) in flat
+
+
+@pytest.mark.slow
+def test_readme_monte_carlo_sweep():
+    from cubex_pin.sweep import load_spec, run_sweep
+
+    rows = run_sweep(load_spec(EXAMPLES / "corner-montecarlo.toml"), workers=2).rows
+    fell = sum(1 for r in rows if r["fell"])
+    assert all(r["status"] == "ok" for r in rows)
+    assert f"{len(rows) - fell} balance, {fell} fall" in " ".join(README.split())

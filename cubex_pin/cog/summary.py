@@ -39,7 +39,8 @@ def converged_time(t: np.ndarray, current: np.ndarray, Ts: float) -> float | Non
         return None
     loud = np.flatnonzero(~quiet)
     first = 0 if loud.size == 0 else int(loud[-1]) + 1
-    return float(t[first + rows - 1])
+    # rounded to the ns, as every time of result.json: t = k Ts summed in floats
+    return round(float(t[first + rows - 1]), 9)
 
 
 def direction_error_deg(a: np.ndarray, b: np.ndarray, system: str = "corner") -> float:

@@ -115,6 +115,12 @@ class Simulator:
     params : CubeParams, optional
         The nominal parameters (default: thesis defaults).  The controller is
         designed on them; the plant uses them with ``config.cog_offset_m``.
+    sensors : SensorParams, optional
+        The raw sensors (with an IMU estimator).
+    nominal : CubeParams, optional
+        What the controller and a COG finder believe, when it is not ``params``
+        (a robustness study: the plant is a drawn cube, the controller the
+        nominal one's).  Ignored with ``config.design_on_plant``.
 
     Attributes
     ----------
@@ -136,15 +142,17 @@ class Simulator:
     """
 
     def __init__(self, config: SimulationConfig, params: CubeParams | None = None, *,
-                 sensors: SensorParams | None = None) -> None:
+                 sensors: SensorParams | None = None,
+                 nominal: CubeParams | None = None) -> None:
         self.config = config
         self.params = CubeParams() if params is None else params
         #: the raw sensors' parameters (used with an IMU estimator)
         self.sensors = SensorParams() if sensors is None else sensors
         self.plant_params = (self.params if config.cog_offset_m is None
                              else self.params.replace(cog_offset=config.cog_offset_m))
-        #: the parameters the controller is designed on (and believes in)
-        self.design_params = self.plant_params if config.design_on_plant else self.params
+        #: the parameters the controller is designed on and a COG finder believes in
+        self.design_params = (self.plant_params if config.design_on_plant
+                              else self.params if nominal is None else nominal)
         self.controller, self.model = self._controller()
         self.Ts = float(self.model.Ts)
         self.n_steps = self._periods()
