@@ -237,7 +237,13 @@ def run_free(impulse_Nms: float, friction: float = TABLE_FRICTION, duration_s: f
             data.xfrc_applied[casing, 3:] = torque if pushed else 0.0
             mujoco.mj_step(model, data)
         data.xfrc_applied[casing, 3:] = 0.0
-    tr = {k: np.asarray(v) for k, v in rows.items()}
+    return _outcome({k: np.asarray(v) for k, v in rows.items()}, fell, friction, impulse_Nms,
+                    float(np.linalg.norm(torque)), Ts)
+
+
+def _outcome(tr: dict, fell: bool, friction: float, impulse_Nms: float, torque_Nm: float,
+             Ts: float) -> dict:
+    """The figures of one free-cube run from its per-period trace (see :func:`run_free`)."""
     loaded = tr["contact"] & (tr["f_n"] > 0.0)
     cone = float(np.max(tr["f_t"][loaded] / tr["f_n"][loaded])) if loaded.any() else float("nan")
     slip_over = np.nonzero(tr["slip"] > 1e-3)[0]
@@ -253,7 +259,7 @@ def run_free(impulse_Nms: float, friction: float = TABLE_FRICTION, duration_s: f
     else:
         outcome = "balanced" + (", contact lost briefly" if lost > 0 else "")
     return {"friction": float(friction), "impulse_Nms": float(impulse_Nms),
-            "torque_Nm": float(np.linalg.norm(torque)), "max_slip_mm": 1e3 * max_slip,
+            "torque_Nm": torque_Nm, "max_slip_mm": 1e3 * max_slip,
             "max_lift_mm": 1e3 * float(tr["lift"].max()), "max_cone_ratio": cone,
             "lost_contact_s": lost,
             "first_slip_s": float(tr["t"][slip_over[0]]) if slip_over.size else None,
