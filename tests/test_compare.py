@@ -14,7 +14,7 @@ from cubex_pin.comparison import (DEFAULT_SPECS, banding_study, default_spec,
                                   spec_from_mapping, spec_to_toml, summarize)
 from cubex_pin.comparison.run import build_comparison_problem
 from cubex_pin.comparison.spec import SpecError, repository_compare_dir
-from cubex_pin.comparison.solvers import default_solver_names
+from cubex_pin.comparison.solvers import default_solver_names, solver_options
 from cubex_pin.mpc import get_solver, score
 from cubex_pin.mpc.preconditioner import full_preconditioner
 from cubex_pin.mpc.flops import THESIS_TABLE_9_1, THESIS_TABLE_9_2
@@ -133,6 +133,8 @@ def _error_line(capsys) -> str:
     ("system = 'cube'\n", "system = 'cube': expected 'edge' or 'corner'"),
     ("[mpc]\nN = 30\n", "missing key 'system'"),
     ("system = 'edge'\n[timing]\nrepeats = 0\n", r"\[timing\] repeats = 0"),
+    ("system = 'edge'\n[mpc]\nstop = 'u1'\n", r"\[mpc\] stop = 'u1': expected 'residual' or 'u0'"),
+    ("system = 'edge'\n[mpc]\nu0_tol_A = 0.0\n", r"\[mpc\] u0_tol_A = 0.0: expected"),
 ])
 def test_bad_scenario_is_one_clear_error(tmp_path, capsys, text, message):
     path = tmp_path / "bad.toml"
@@ -200,6 +202,22 @@ def test_default_scenario_is_the_thesis_closed_loop():
         s = default_spec(system)
         assert (s.N, s.Ts_s, s.tol, s.steps) == (30, 0.016, 1e-5, 125)  # 9.3.1, (9.3)
         assert s.x0_angles_deg == angles and not any(s.x0_rates_rad_s)
+        # the residual rule alone misses the u0 target on the corner (2.6e-4 A): there the
+        # certified rule with half the target; the edge meets it with the thesis' rule
+        assert (s.stop, s.u0_tol_A) == ({"edge": "residual", "corner": "u0"}[system], 1e-4)
+        assert s.u0_tol_A <= s.targets["u0_error_max_A"] / 2
+
+
+def test_u0_stop_rule_reaches_the_full_p_fast_methods_only():
+    options = {name: solver_options(name, 1e-5, 500, "previous", "u0", 1e-4)
+               for name in ("dual-gradient", "dual-gradient-factored", "dual-gradient-c",
+                            "dual-gradient-banded-30", "osqp-warm")}
+    for name in ("dual-gradient", "dual-gradient-factored", "dual-gradient-c"):
+        assert (options[name]["stop"], options[name]["u0_tol"]) == ("u0", 1e-4)
+    # Tables 9.1/9.2 compare the bands by the thesis' rule (9.3)
+    assert "stop" not in options["dual-gradient-banded-30"]
+    assert options["osqp-warm"] == {}
+    assert "stop" not in solver_options("dual-gradient", 1e-5, 500, "previous")
 
 
 # ------------------------------------------------------------------ engine
@@ -219,8 +237,10 @@ def test_metrics_are_computed_by_the_shared_score(corner_run):
     rows = {r.name: r for r in summarize(result)}
     problem = result.problem
     for name in ("dual-gradient", "daqp-condensed"):
-        solver = get_solver(name, problem, **({"max_iter": 100} if name == "dual-gradient"
-                                              else {}))
+        sp = result.spec  # the engine's options (the corner's fast method stops on "u0")
+        solver = get_solver(name, problem, **solver_options(name, sp.tol, sp.max_iter,
+                                                            sp.warm_start, sp.stop,
+                                                            sp.u0_tol_A))
         residuals, errors = [], []
         for seq in result.sequences:  # same order and resets as the engine
             solver.reset()

@@ -8,7 +8,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from cubex_pin.errors import CompilerNotFound, DivergenceError, StateError
+from cubex_pin.errors import CompilerNotFound, DivergenceError, ProblemError, StateError
 from cubex_pin.linearize import discrete_model, offset_state
 from cubex_pin.controllers import MPCController
 from cubex_pin.mpc import FastDualGradient, build_problem, get_solver
@@ -29,7 +29,7 @@ needs_cc = pytest.mark.skipif(COMPILER is None,
 #: in summation order and in multiplying by 1/L_ii instead of dividing, so
 #: iterates agree to accumulated round-off: measured <= 3e-13 over 125 steps.
 C_VS_NUMPY = 1e-11
-#: float32 kernel vs double at tol 1e-4 (A): see test_float_kernel_converges_close_to_double
+#: float32 kernel vs double at tol 1e-5 (A): see test_float_kernel_meets_the_thesis_tolerance...
 FLOAT_VS_DOUBLE_A = 3e-5
 
 
@@ -59,8 +59,9 @@ def compare_closed_loop(problem, c_solver, np_solver, steps: int) -> float:
     return worst
 
 
-def test_source_is_self_contained_c99(problem):
-    src = generate_c_source(FastDualGradient(problem, "factored"))
+@pytest.mark.parametrize("stop", ["residual", "u0"])
+def test_source_is_self_contained_c99(problem, stop):
+    src = generate_c_source(FastDualGradient(problem, "factored", stop=stop))
     includes = re.findall(r"#include <([^>]+)>", src)
     # <stddef.h> and <stdint.h> are freestanding headers (C99 4p6): present on bare metal
     assert sorted(includes) == ["math.h", "stddef.h", "stdint.h"]
@@ -76,10 +77,13 @@ def test_source_is_self_contained_c99(problem):
 
 @needs_cc
 @pytest.mark.parametrize("dtype", ["double", "float"])
-@pytest.mark.parametrize("variant", ["factored", "banded"])
+@pytest.mark.parametrize("variant", ["factored", "banded", "factored-u0", "factored-shift"])
 def test_source_compiles_warning_free_as_strict_c99(problem, tmp_path, dtype, variant):
-    # what a firmware build with -Werror needs
-    solver = FastDualGradient(problem, variant, m=2 if variant == "banded" else None)
+    # what a firmware build with -Werror needs (every optional section of the template)
+    variant, _, option = variant.partition("-")
+    solver = FastDualGradient(problem, variant, m=2 if variant == "banded" else None,
+                              stop="u0" if option == "u0" else "residual",
+                              warm_start="shift" if option == "shift" else "previous")
     path = tmp_path / "k.c"
     path.write_text(generate_c_source(solver, dtype=dtype))
     proc = subprocess.run([COMPILER, "-std=c99", "-pedantic", "-Wall", "-Wextra", "-Wshadow",
@@ -97,6 +101,27 @@ def test_c_equals_numpy_factored(problem, cache_dir, warm_start):
 
 
 @needs_cc
+@pytest.mark.parametrize("warm_start", ["previous", "shift"])
+def test_c_equals_numpy_with_the_u0_stop_rule(problem, cache_dir, warm_start):
+    c = CompiledDualGradient(problem, warm_start=warm_start, stop="u0", cache_dir=cache_dir)
+    n = FastDualGradient(problem, "factored", warm_start=warm_start, stop="u0")
+    x = scenario_state(problem)
+    for _ in range(60):
+        rc, rn = c.solve(x), n.solve(x)
+        assert (rc.iterations, rc.status) == (rn.iterations, rn.status)
+        assert np.abs(rc.u0 - rn.u0).max() < C_VS_NUMPY
+        # the same certificate; the kernel adds its round-off allowance (4 eps of the terms
+        # of u = H^-1 B^T y and of r = D w - d: < 1e-12 A in double), the numpy one not
+        assert rc.u0_bound == pytest.approx(rn.u0_bound, rel=1e-6, abs=1e-11)
+        x = problem.A @ x + problem.B @ rc.u0
+
+
+def test_u0_stop_rule_needs_the_factored_kernel(problem):
+    with pytest.raises(ProblemError, match="stop='u0' in the C kernel needs the factored"):
+        generate_c_source(FastDualGradient(problem, "full", stop="u0"))
+
+
+@needs_cc
 def test_c_equals_numpy_explicit_banded(problem, cache_dir):
     c = CompiledDualGradient(problem, "banded", m=5, warm_start="shift", cache_dir=cache_dir)
     n = FastDualGradient(problem, "banded", m=5, warm_start="shift")
@@ -105,24 +130,22 @@ def test_c_equals_numpy_explicit_banded(problem, cache_dir):
 
 
 @needs_cc
-def test_float_kernel_converges_close_to_double(problem, cache_dir):
-    # float32 (the STM32F4's FPU) has a floor near ||Dz - d||_inf ~ 2e-5 on the corner
-    # with the default weights: the triangular solves with L_c (cond ~1e3) amplify its
-    # 6e-8 round-off; at the thesis' 1e-5 it meets the tolerance on 120 of the 125
-    # scenario steps (measured).  At tol 1e-4, 5x above that floor, it must converge
-    # at every step of the closed loop.
-    f = CompiledDualGradient(problem, dtype="float", cache_dir=cache_dir, tol=1e-4)
-    d = CompiledDualGradient(problem, dtype="double", cache_dir=cache_dir, tol=1e-4)
+def test_float_kernel_meets_the_thesis_tolerance_close_to_double(problem, cache_dir):
+    # float32 (the STM32F4's FPU) at the thesis' tol 1e-5: the factored kernel keeps its
+    # dual as q_k = y_k - A^T y_{k+1}, so the state entries of w are -H^-1 q and not the
+    # difference of two multipliers of ~600 (which held the former kernel at ~2e-5 on the
+    # corner, 44 of 125 steps at the cap); it must now converge at every step.
+    f = CompiledDualGradient(problem, dtype="float", cache_dir=cache_dir)
+    d = CompiledDualGradient(problem, dtype="double", cache_dir=cache_dir)
+    assert f.reference.tol == 1e-5
     x = scenario_state(problem)
-    for _ in range(40):
+    for _ in range(125):
         rf, rd = f.solve(x), d.solve(x)
-        assert rf.converged
-        # both stop at ||Dz - d|| <= 1e-4 after the same number of iterations (measured at
-        # all 40 steps of both systems), so they differ by float32 round-off only: unit
-        # round-off 6e-8, amplified ~1e2 by the triangular solves with L_c, on |u0| <=
-        # 0.35 A here: a few 1e-6 A, as measured (edge 1.3e-6 A, corner 3.5e-6 A).  3e-5 A
-        # leaves a factor ~10 for other compilers (FMA contraction, summation order); the
-        # former 5e-3 A would have passed a float kernel that stops an iteration early.
+        assert rf.converged and rf.residual <= 1e-5
+        # same stopping iteration (measured at all 125 steps of both systems), so they
+        # differ by float32 round-off only: unit round-off 6e-8, amplified ~1e2 by the
+        # solves with L_c, on |u0| <= 4 A: measured edge 1.5e-6 A, corner 6.7e-6 A; 3e-5 A
+        # leaves a factor ~4 for other compilers (FMA contraction, summation order).
         assert rf.iterations == rd.iterations
         assert np.abs(rf.u0 - rd.u0).max() < FLOAT_VS_DOUBLE_A
         x = problem.A @ x + problem.B @ rd.u0

@@ -119,6 +119,22 @@ def test_factored_equals_explicit_full_preconditioner(problem):
         x = problem.A @ x + problem.B @ a.u0
 
 
+@pytest.mark.parametrize("warm_start", ["previous", "shift"])
+def test_factored_dual_is_a_change_of_variables(problem, warm_start):
+    # the factored form iterates on q = Z Lc^-T lam (q_k = y_k - A^T y_{k+1}): the same
+    # iterates as the full P, and its lam property is the thesis' lam
+    full = FastDualGradient(problem, "full", warm_start=warm_start)
+    fact = FastDualGradient(problem, "factored", warm_start=warm_start)
+    x = scenario_state(problem)
+    for _ in range(40):
+        a, b = full.solve(x), fact.solve(x)
+        assert a.iterations == b.iterations
+        # round-off of two solve orders (dense P vs three banded solves), cond(Lc) ~ 6e2
+        assert np.abs(a.z - b.z).max() < 1e-10
+        assert np.abs(full.lam - fact.lam).max() < 1e-9 * max(1.0, np.abs(full.lam).max())
+        x = problem.A @ x + problem.B @ a.u0
+
+
 @pytest.mark.parametrize("warm_start", ["previous", "shift", "cold"])
 def test_closed_loop_from_two_degrees(problem, warm_start):
     solver = FastDualGradient(problem, "full", warm_start=warm_start)
@@ -224,6 +240,28 @@ def test_bad_options(problem):
         FastDualGradient(problem, warm_start="sometimes")
     with pytest.raises(ProblemError, match="tol"):
         FastDualGradient(problem, tol=0.0)
+    with pytest.raises(ProblemError, match="stop = 'u1': expected one of"):
+        FastDualGradient(problem, stop="u1")
+    with pytest.raises(ProblemError, match="u0_tol = -1"):
+        FastDualGradient(problem, stop="u0", u0_tol=-1)
+
+
+@pytest.mark.parametrize("variant", ["full", "factored", "banded"])
+def test_u0_stop_rule_only_adds_certified_iterations(problem, reference, variant):
+    # the default stays the thesis' rule (9.3): published counts do not move; "u0" stops
+    # at an iterate that also passes the residual test, with the certified bound
+    m = 30 if variant == "banded" else None  # a narrow band converges slowly (Table 9.2)
+    thesis = FastDualGradient(problem, variant, m=m, warm_start="cold", max_iter=20000)
+    certified = FastDualGradient(problem, variant, m=m, warm_start="cold", max_iter=20000,
+                                 stop="u0", u0_tol=1e-5)
+    assert thesis.stop == "residual"
+    for x0 in random_states(problem, np.random.default_rng(8), 1.5, 3):
+        a, b = thesis.solve(x0), certified.solve(x0)
+        assert a.converged and b.converged
+        assert b.iterations >= a.iterations and b.residual <= 1e-5
+        # the reference is exact to ~1e-10 A
+        assert np.abs(b.u0 - reference.solve(x0).u0).max() <= b.u0_bound + 1e-9
+        assert b.u0_bound <= 1e-5
 
 
 # ------------------------------------------------------------------ flops
@@ -253,6 +291,6 @@ def test_theta_reproduces_the_thesis_ratios(table):
 def test_factored_iteration_is_much_cheaper(problem):
     explicit = implementation_flops(problem, "explicit").total
     factored = implementation_flops(problem, "factored").total
-    # O(N nx^2) against O((N nx)^2): measured 10074 -> 2160 (edge) and
-    # 54696 -> 9088 (corner)
+    # O(N nx^2) against O((N nx)^2): counted 10074 -> 2332 (edge) and
+    # 54696 -> 9778 (corner; the dual as q costs 7 % over the lam form's 9088)
     assert factored < explicit / 4

@@ -236,8 +236,9 @@ def evaluate_targets(run: ComparisonRun, rows: list[SolverSummary]) -> list[Targ
         _target("mean_iterations",
                 f"mean iterations, full P + warm start, 9.3.1 closed loop ({system})",
                 iters, t["mean_iterations_max"],
-                "dual-gradient on the 125 QPs of Section 9.3.1 (the i_avg of Tables 9.1/9.2)"),
-        _target("u0_error", "max |u0 - u0*| of the full-P fast method at the spec tol (A)",
+                f"dual-gradient on the QPs of Section 9.3.1, stop rule {run.spec.stop!r} "
+                "(Tables 9.1/9.2 give the thesis' rule's i_avg)"),
+        _target("u0_error", "max |u0 - u0*| of the full-P fast method at the spec's stop rule (A)",
                 worst.max_abs_u0_error_A if worst else None, t["u0_error_max_A"],
                 f"worst of {', '.join(r.name for r in fast)}: {worst.name}" if worst else ""),
     ]

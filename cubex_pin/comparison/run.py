@@ -337,7 +337,8 @@ def _requested_solvers(spec: ComparisonSpec, problem: MPCProblem,
         list(spec.solver_names) if spec.solver_names
         else default_solver_names(spec.bands))
     solvers, skipped = build_solvers(names, problem, tol=spec.tol, max_iter=spec.max_iter,
-                                     warm_start=spec.warm_start)
+                                     warm_start=spec.warm_start, stop=spec.stop,
+                                     u0_tol=spec.u0_tol_A)
     for s in skipped:
         report(f"skipping {s.name}: {s.reason}", 0.0)
     if not solvers:

@@ -35,16 +35,22 @@ def default_solver_names(bands: tuple[int, ...]) -> list[str]:
             + [f"qpsolvers-{b}" for b in qpsolvers_backends()[1]])
 
 
-def solver_options(name: str, tol: float, max_iter: int, warm_start: str) -> dict[str, Any]:
+def solver_options(name: str, tol: float, max_iter: int, warm_start: str,
+                   stop: str = "residual", u0_tol: float | None = None) -> dict[str, Any]:
     """Options passed to :func:`get_solver`: the spec's for the fast method.
 
     Divergence (possible with a too small given L) is reported as a status, not
-    raised, so one diverged step does not end the run.
+    raised, so one diverged step does not end the run.  ``stop="u0"`` applies to
+    the full-P fast methods only: the banded ones keep the thesis' rule (9.3), which
+    is what Tables 9.1/9.2 compare.
     """
-    if is_fast_method(name):
-        return {"tol": tol, "max_iter": max_iter, "warm_start": warm_start,
-                "on_divergence": "status"}
-    return {}
+    if not is_fast_method(name):
+        return {}
+    options = {"tol": tol, "max_iter": max_iter, "warm_start": warm_start,
+               "on_divergence": "status"}
+    if stop == "u0" and not BANDED.match(name):
+        options.update(stop="u0", u0_tol=u0_tol)
+    return options
 
 
 @dataclass(frozen=True)
@@ -56,7 +62,8 @@ class Skipped:
 
 
 def build_solvers(names: list[str], problem: MPCProblem, *, tol: float, max_iter: int,
-                  warm_start: str) -> tuple[list[QPSolver], list[Skipped]]:
+                  warm_start: str, stop: str = "residual", u0_tol: float | None = None
+                  ) -> tuple[list[QPSolver], list[Skipped]]:
     """Build each named solver once; skip (with the reason) those not available.
 
     Raises
@@ -67,7 +74,8 @@ def build_solvers(names: list[str], problem: MPCProblem, *, tol: float, max_iter
     built, skipped = [], []
     for name in check_names(names):
         try:
-            solver = get_solver(name, problem, **solver_options(name, tol, max_iter, warm_start))
+            solver = get_solver(name, problem, **solver_options(name, tol, max_iter, warm_start,
+                                                                stop, u0_tol))
         except (SolverNotFound, CompilerNotFound, SolverError, ProblemError) as exc:
             skipped.append(Skipped(name, str(exc)))
             continue

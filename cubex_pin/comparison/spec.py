@@ -11,7 +11,7 @@ the banding trade-off.  The format is one TOML file per system::
     system = "corner"
     description = "..."
 
-    [mpc]            N, Ts_s, tol, max_iter, warm_start
+    [mpc]            N, Ts_s, tol, max_iter, warm_start, stop, u0_tol_A
     [closed_loop]    steps, x0_angles_deg, x0_rates_rad_s       (Section 9.3.1)
     [random]         count, seed, steps, angle_max_deg, rate_max_rad_s
     [timing]         repeats, interleave, slow_repeats, slow_threshold_s
@@ -62,6 +62,12 @@ class ComparisonSpec:
         Iteration cap of the fast method (500, Section 3.10.2).
     warm_start : str
         Warm start of the fast method ("previous": the thesis' persistent dual).
+    stop : str
+        Stopping rule of the fast method: "residual" (the thesis' (9.3)) or "u0"
+        (also a certified max |u0 - u0*| <= u0_tol_A; see
+        :class:`~cubex_pin.mpc.solution.U0Certificate`).
+    u0_tol_A : float
+        The bound of ``stop = "u0"`` (A).
     steps : int
         Steps of the thesis closed loop (125 = 2 s / 16 ms, 9.3.1).
     x0_angles_deg : tuple of float
@@ -108,6 +114,8 @@ class ComparisonSpec:
     tol: float
     max_iter: int
     warm_start: str
+    stop: str
+    u0_tol_A: float
     steps: int
     x0_angles_deg: tuple[float, ...]
     x0_rates_rad_s: tuple[float, ...]
@@ -141,7 +149,8 @@ class ComparisonSpec:
         return {
             "name": self.name, "system": self.system, "description": self.description,
             "mpc": {"N": self.N, "Ts_s": self.Ts_s, "tol": self.tol,
-                    "max_iter": self.max_iter, "warm_start": self.warm_start},
+                    "max_iter": self.max_iter, "warm_start": self.warm_start,
+                    "stop": self.stop, "u0_tol_A": self.u0_tol_A},
             "closed_loop": {"steps": self.steps, "x0_angles_deg": list(self.x0_angles_deg),
                             "x0_rates_rad_s": list(self.x0_rates_rad_s)},
             "random": {"count": self.random_count, "seed": self.random_seed,
@@ -230,6 +239,7 @@ def spec_from_mapping(values: Mapping[str, Any], *, where: str = "spec",
         name=data["name"], system=system, description=data["description"],
         N=data["mpc"]["N"], Ts_s=data["mpc"]["Ts_s"], tol=data["mpc"]["tol"],
         max_iter=data["mpc"]["max_iter"], warm_start=data["mpc"]["warm_start"],
+        stop=data["mpc"]["stop"], u0_tol_A=float(data["mpc"]["u0_tol_A"]),
         steps=data["closed_loop"]["steps"],
         x0_angles_deg=tuple(data["closed_loop"]["x0_angles_deg"]),
         x0_rates_rad_s=tuple(data["closed_loop"]["x0_rates_rad_s"]),

@@ -34,8 +34,14 @@ def _defaults(system: str) -> dict[str, Any]:
             f"reference recovers them within 2 s), 20 steps each. "
             f"The closed loop is driven by the reference solver so every solver sees the "
             f"same QP sequence."),
+        # stop: the thesis' residual rule (9.3) alone leaves the corner's applied current up
+        # to 2.6e-4 A off (random starts): there the certified bound of half the 2e-4 A
+        # target ("u0"; 4.23 -> 4.83 mean iterations on the 9.3.1 loop). The edge meets the
+        # target with the thesis' rule (1.7e-5 A), where "u0" would change no iteration
+        # and only add its ~30 us per numpy solve (measured: numpy 1.1x -> 2.0x daqp)
         "mpc": {"N": 30, "Ts_s": 0.016, "tol": 1e-5, "max_iter": 500,
-                "warm_start": "previous"},
+                "warm_start": "previous", "stop": "u0" if system == "corner" else "residual",
+                "u0_tol_A": 1e-4},
         "closed_loop": {"steps": 125, "x0_angles_deg": x0_angles,
                         "x0_rates_rad_s": [0.0] * n_angles},
         # with |i| <= 4 A the edge cannot recover from ~3 deg at rest: the ranges keep
@@ -96,6 +102,8 @@ SCHEMA: dict[tuple[str | None, str], tuple[str, Any, str]] = {
     ("mpc", "max_iter"): ("int", lambda v: 1 <= v <= 1_000_000, "an integer >= 1"),
     ("mpc", "warm_start"): ("str", lambda v: v in WARM_STARTS,
                             "one of 'previous', 'shift', 'cold'"),
+    ("mpc", "stop"): ("str", lambda v: v in ("residual", "u0"), "'residual' or 'u0'"),
+    ("mpc", "u0_tol_A"): ("float", lambda v: 0 < v < 4, "a bound 0 < u0_tol_A < 4 (A)"),
     ("closed_loop", "steps"): ("int", lambda v: 1 <= v <= 100_000, "an integer >= 1"),
     ("closed_loop", "x0_angles_deg"): ("floats", lambda v: all(abs(a) <= 30 for a in v),
                                        "angles (deg) within +-30"),
@@ -192,7 +200,8 @@ def toml_value(value: Any) -> str:
 
 COMMENTS = {
     "mpc": "MPC problem (3.54): horizon, sampling period (s), tolerance (9.3), cap, "
-           "warm start",
+           "warm start; stop: \"residual\" (the thesis' rule) or \"u0\" (also a certified "
+           "max |u0 - u0*| <= u0_tol_A, in A)",
     "closed_loop": "Section 9.3.1: 2 s (125 steps) from an offset, at rest; angles in deg, "
                    "rates in rad/s, in the model's state order",
     "random": "seeded random initial states, uniform within +-angle_max_deg and "

@@ -15,10 +15,23 @@ for the cube's STM32F4 (Cortex-M4F: use ``dtype="float"``).
 The factored form (default) exploits the MPC structure: the dynamics rows
 x_{k+1} - A x_k - B u_k and D^T y are evaluated stage by stage, and P = Lc^-1
 is applied by block forward/back substitution over the block-bidiagonal
-Cholesky factor Lc, so an iteration costs O(N nx^2) (about 9,100 flops for
-the corner, against 67,200 of (9.2) for the explicit full P).  The explicit
-form (full or m-banded P) stores only the nonzeros of G = -H^-1 D^T P^T and
-P / L (CSR).
+Cholesky factor Lc, so an iteration costs O(N nx^2) (about 9,800 flops for
+the corner, against 67,200 of (9.2) for the explicit full P).  Its dual is
+kept as q = Z Lc^-T lam, q_k = y_k - A^T y_{k+1} (see
+:mod:`cubex_pin.mpc.dual_gradient`): the state entries of w are then -H^-1 q,
+not the difference of two multipliers of ~600, and float32 meets the thesis'
+tol 1e-5 (measured ``python compare/u0_float32.py``: the same iterations as
+double on all 525 QPs of ``cubex compare``; the former lam form stalled near
+2e-5 on the corner).  The explicit form (full or m-banded P) stores only the
+nonzeros of G = -H^-1 D^T P^T and P / L (CSR).
+
+With ``stop="u0"`` (factored form only) the kernel also evaluates the u0
+certificate of :class:`~cubex_pin.mpc.solution.U0Certificate` wherever the
+residual test passes, and stops when it bounds max_j |u0_j - u0*_j| by
+``u0_tol``; it adds Hc^-1 ((N nu)^2 constants) and about 4 (N nu) + 2 A_MAX^2
+reals of workspace, and a round-off allowance (4 eps of the terms of
+u = H^-1 B^T y and of r = D w - d, combined through Hc^-1) so that the float32
+bound also covers float32's own error.
 
 Exported functions (``PREFIX`` defaults to ``cubex_fdpg``)::
 
@@ -30,9 +43,14 @@ Exported functions (``PREFIX`` defaults to ``cubex_fdpg``)::
     void   PREFIX_get_z(const PREFIX_workspace *ws, real_t z_out[NZ]);
     real_t PREFIX_residual(const PREFIX_workspace *ws);
     void   PREFIX_dims(int dims[5]);   /* NX, NU, N, sizeof(real_t), variant */
+    real_t PREFIX_u0_bound(const PREFIX_workspace *ws);
+        /* certified bound (A) on max_j |u0_j - u0*_j| of the last solve's u0 with
+           stop="u0"; -1 when not evaluated (stop="residual", or the last iterate
+           did not pass the residual test) */
 
-``PREFIX_solve`` returns 0 (converged), 1 (iteration cap), 2 (diverged; the
-dual is reset) or 3 (x0 not finite; nothing is changed).
+``PREFIX_solve`` returns 0 (converged: by the stop rule, residual and, with
+``stop="u0"``, certificate), 1 (iteration cap), 2 (diverged; the dual is
+reset) or 3 (x0 not finite; nothing is changed).
 
 Compiling and loading are :mod:`cubex_pin.mpc.compiled`'s.
 """
@@ -48,6 +66,7 @@ import numpy as np
 
 from ..errors import ProblemError
 from .dual_gradient import CAP_GROWTH, FastDualGradient
+from .preconditioner import dual_hessian
 from .problem import MPCProblem
 
 RealType = Literal["double", "float"]
@@ -114,8 +133,9 @@ def _sum_terms(terms: list[str]) -> str:
     return " + ".join(terms) if terms else "R(0)"
 
 
-def _stage_code(problem: MPCProblem) -> tuple[str, str]:
-    """Bodies of the residual r = D w - d and of v = H^-1 D^T y per stage.
+def _stage_code(problem: MPCProblem) -> dict[str, str]:
+    """Unrolled stage bodies: the residual r = D w - d, y = Z^-1 q, q = Z y, the primal
+    step from (y, q), the inputs of -H^-1 D^T y and the rollout of the certificate.
 
     Uses the constant sparsity of A and B: the compiler sees fixed indices into
     the static const arrays A_ and B_.
@@ -130,17 +150,33 @@ def _stage_code(problem: MPCProblem) -> tuple[str, str]:
         res.append(f"        t -= {_sum_terms(ax)};" if ax else "")
         res.append(f"        rk[{i}] = t;")
         res.append("        t = fabs(t); if (!(t <= res)) res = t;")
-    dty = []
-    for j in range(nu):
-        by = [f"B_[{i}][{j}] * yk[{i}]" for i in range(nx) if B[i, j] != 0.0]
-        dty.append(f"        wk[{j}] = HINV[o + {j}] * ({_sum_terms(by)});")
+    def by(j: int) -> str:
+        return _sum_terms([f"B_[{i}][{j}] * yk[{i}]" for i in range(nx) if B[i, j] != 0.0])
+
+    def adjoint(src: str, dst: str, sign: str) -> list[str]:  # dst_k = src_k -+ A^T yn
+        out = []
+        for i in range(nx):
+            ay = [f"A_[{l}][{i}] * yn[{l}]" for l in range(nx) if A[l, i] != 0.0]
+            out.append(f"        t = {src}[{i}];")
+            if ay:
+                out.append(f"        if (yn) t {sign}= {_sum_terms(ay)};")
+            out.append(f"        {dst}[{i}] = t;")
+        return out
+
+    primal = [f"        wk[{j}] = HINV[o + {j}] * ({by(j)});" for j in range(nu)]
+    primal += [f"        wk[{nu + i}] = -HINV[o + {nu + i}] * qk[{i}];" for i in range(nx)]
+    rollout = [f"        tot += HD[o + {j}] * mk[{j}] * mk[{j}];" for j in range(nu)]
     for i in range(nx):
-        ay = [f"A_[{l}][{i}] * yn[{l}]" for l in range(nx) if A[l, i] != 0.0]
-        dty.append(f"        t = yk[{i}];")
-        if ay:
-            dty.append(f"        if (yn) t -= {_sum_terms(ay)};")
-        dty.append(f"        wk[{nu + i}] = -HINV[o + {nu + i}] * t;")
-    return "\n".join(line for line in res if line), "\n".join(dty)
+        terms = [f"A_[{i}][{l}] * x[{l}]" for l in range(nx) if A[i, l] != 0.0]
+        terms += [f"B_[{i}][{j}] * mk[{j}]" for j in range(nu) if B[i, j] != 0.0]
+        rollout.append(f"        xn[{i}] = {_sum_terms(terms)};")
+    return {"residual_body": "\n".join(line for line in res if line),
+            "y_from_q_body": "\n".join(adjoint("qk", "yk", "+")),
+            "stage_difference_body": "\n".join(adjoint("yk", "qk", "-")),
+            "primal_body": "\n".join(primal),
+            "inputs_body": "\n".join(f"        ok[{j}] = HINV[o + {j}] * ({by(j)});"
+                                     for j in range(nu)),
+            "rollout_body": "\n".join(rollout)}
 
 
 def _clip_code(problem: MPCProblem, has_c: bool) -> str:
@@ -243,7 +279,9 @@ def generate_c_source(solver: FastDualGradient, *, dtype: RealType = "double",
     solver : FastDualGradient
         Supplies the problem, the preconditioner (``factored`` -> block
         substitution; ``full``/``banded``/``custom`` -> explicit CSR), L, tol,
-        the iteration cap, the warm start and the divergence rule.
+        the iteration cap, the warm start, the divergence rule and the stop rule
+        (``stop="u0"``: factored only; its ``u0_tol`` and the certificate's
+        ``a_max``).
     dtype : {"double", "float"}
         ``real_t``.  Data are rounded once from the double values.
     prefix : str
@@ -253,6 +291,11 @@ def generate_c_source(solver: FastDualGradient, *, dtype: RealType = "double",
     -------
     str
         One self-contained C99 translation unit; the same inputs give the same text.
+
+    Raises
+    ------
+    ProblemError
+        For a bad dtype or prefix, or ``stop="u0"`` with an explicit variant.
     """
     if dtype not in ("double", "float"):
         raise ProblemError(f"dtype = {dtype!r}: expected 'double' or 'float'")
@@ -262,25 +305,74 @@ def generate_c_source(solver: FastDualGradient, *, dtype: RealType = "double",
     data = solver.kernel_data()
     factored = solver.variant == "factored"
     form = "factored" if factored else "explicit"
+    u0 = getattr(solver, "stop", "residual") == "u0"
+    if u0 and not factored:
+        raise ProblemError(f"stop='u0' in the C kernel needs the factored variant (it reuses "
+                           f"its Lc solves), not {solver.variant!r}")
     has_c = bool(np.any(data["c"]))
-    residual_body, dty_body = _stage_code(problem)
+    bodies = _stage_code(problem)
     arrays, sections = _variant_data(solver, data, factored, has_c)
     variants = template_sections("fdpg_variants.c.in")
+    cert = _certificate_parts(solver, variants, bodies, has_c, dtype, prefix) if u0 else {}
+    warm = solver.warm_start + ("_factored" if factored and solver.warm_start == "shift" else "")
+    functions = _fill(variants[f"{form}_functions"], **bodies, **sections,
+                      cert_functions=cert.get("functions", ""),
+                      shift_functions=variants["shift_functions"] if warm == "shift_factored"
+                      else "") if factored else variants[f"{form}_functions"]
     return _fill(
         template_text("fdpg.c.in"),
         variant_name=solver.name, variant_form="factored Lc" if factored else "explicit P",
         L_repr=repr(data["L"]), tol_repr=repr(solver.tol), max_iter=solver.max_iter,
         warm_start=solver.warm_start, prefix=prefix,
+        stop_text=(f"||D w - d||_inf <= tol and certified max|u0 - u0*| <= "
+                   f"{solver.u0_tol!r} A" if u0 else "||D w - d||_inf <= tol (9.3)"),
         real="double" if dtype == "double" else "float",
         nx=problem.nx, nu=problem.nu, N=problem.N, tol=_lit(solver.tol),
         divergence_factor=_lit(solver.divergence_factor), cap_growth=_lit(CAP_GROWTH),
-        arrays=arrays, clip_body=_clip_code(problem, has_c), residual_body=residual_body,
-        work_members=variants[f"{form}_members"],
-        variant_functions=_fill(variants[f"{form}_functions"], dty_body=dty_body, **sections),
-        warm_start_code=variants[f"warm_{solver.warm_start}"],
+        cert_defs=cert.get("defs", ""), arrays=arrays + cert.get("arrays", ""),
+        clip_body=_clip_code(problem, has_c), residual_body=bodies["residual_body"],
+        work_members=_fill(variants[f"{form}_members"], cert_members=cert.get("members", ""))
+        if factored else variants[f"{form}_members"],
+        variant_functions=functions,
+        warm_start_code=variants[f"warm_{warm}"],
         primal_step=variants[f"{form}_primal"].rstrip("\n"),
         dual_step=_fill(variants[f"{form}_dual"], **sections).rstrip("\n"),
+        certify_step=CERTIFY_STEP if u0 else RESIDUAL_STEP,
+        save_x0="    for (j = 0; j < NX; ++j) ws->x0[j] = x0[j];\n" if u0 else "",
         variant_code=_VARIANT_CODES[form])
+
+
+#: The stop test of the thesis (9.3), and the one with the u0 certificate.
+RESIDUAL_STEP = "        certified = res <= TOL;"
+CERTIFY_STEP = """        certified = 0;
+        ws->u0_bound = R(-1);
+        if (res <= TOL) {  /* the certificate only where the residual test passes */
+            ws->u0_bound = u0_certificate(ws);
+            certified = ws->u0_bound <= U0_TOL;
+        }"""
+
+
+def _certificate_parts(solver: FastDualGradient, variants: dict[str, str],
+                       bodies: dict[str, str], has_c: bool, dtype: str,
+                       prefix: str) -> dict[str, str]:
+    """Defines, data, workspace members and functions of the u0 certificate."""
+    cert = solver.certificate
+    problem = solver.problem
+    eps = float(np.finfo(np.float64 if dtype == "double" else np.float32).eps)
+    u0_round = 4.0 * eps  # per unit of sum_l |B_li| |y_kl| + H_ii |u_i|: see u0_certificate()
+    defs = (f"#define NUT (N * NU)\n#define A_MAX {max(cert.a_max, 1)}\n"
+            f"static const real_t U0_TOL = R({_lit(solver.u0_tol)});\n"
+            f"static const real_t U0_ROUND = R({_lit(u0_round)});\n"
+            f"static const real_t MROW = R({_lit(float(np.abs(cert.M).sum(axis=1).max()))});\n")
+    hinv = 1.0 / problem.hessian_diagonal()
+    sens = (hinv[:, None] * problem.D.T) @ np.linalg.inv(dual_hessian(problem))
+    arrays = (_array("MINV", cert.M) + _array("HD", problem.hessian_diagonal())
+              + _array("KU", np.abs(sens[: problem.nu])))
+    functions = _fill(variants["cert_functions"], **bodies,
+                      sqrt="sqrt" if dtype == "double" else "sqrtf",
+                      c0_u="C0[zi]" if has_c else "R(0)", prefix=prefix)
+    return {"defs": defs, "arrays": arrays, "members": variants["cert_members"].rstrip("\n"),
+            "functions": functions}
 
 
 def _variant_data(solver: FastDualGradient, data: dict, factored: bool,
@@ -302,5 +394,5 @@ def _variant_data(solver: FastDualGradient, data: dict, factored: bool,
         return arrays, {}
     fdata, sections = _factored_code(problem, data["Lc"])
     inv_l = 1.0 / data["L"]
-    sections["scale"] = "" if inv_l == 1.0 else f"            ws->s[j] *= R({_lit(inv_l)});\n"
+    sections["scale"] = "" if inv_l == 1.0 else f"            lam[j] *= R({_lit(inv_l)});\n"
     return arrays + fdata, sections

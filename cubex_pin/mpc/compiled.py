@@ -116,7 +116,8 @@ class CompiledDualGradient:
         See :func:`compile_source`.
     **options
         ``m``, ``P``, ``L``, ``tol``, ``max_iter``, ``warm_start``,
-        ``on_divergence``, ``divergence_factor`` as for the numpy solver.
+        ``on_divergence``, ``divergence_factor``, ``stop``, ``u0_tol`` as for the
+        numpy solver (``stop="u0"`` needs the factored kernel).
 
     Raises
     ------
@@ -150,6 +151,7 @@ class CompiledDualGradient:
         self._reset = getattr(self._lib, f"{prefix}_reset")
         self._get_z = getattr(self._lib, f"{prefix}_get_z")
         self._residual = getattr(self._lib, f"{prefix}_residual")
+        self._u0_bound = getattr(self._lib, f"{prefix}_u0_bound")
         # this solver's own state: two solvers on one library never share a warm start
         size = int(getattr(self._lib, f"{prefix}_workspace_size")())
         self._ws = self._ffi.new("char[]", size)  # malloc-aligned, zeroed, owned here
@@ -200,6 +202,7 @@ class CompiledDualGradient:
         status = STATUS_CODES.get(code, f"code {code}")
         iters = int(self._iters[0])
         res = float(self._residual(self._ws))
+        bound = float(self._u0_bound(self._ws))  # -1: not evaluated for this iterate
         self._get_z(self._ws, self._z_c)
         if status == DIVERGED and self.on_divergence == "raise":
             raise DivergenceError(
@@ -208,6 +211,7 @@ class CompiledDualGradient:
                 f"constant of this preconditioner is {self.reference.exact_lipschitz():.4g}")
         result = SolveResult(z=self._z.astype(np.float64), u0=self._u0.astype(np.float64),
                              iterations=iters, status=status, residual=res,
-                             solve_time_s=elapsed, solver=self.name, detail=status)
+                             solve_time_s=elapsed, solver=self.name, detail=status,
+                             u0_bound=bound if bound >= 0.0 else float("nan"))
         self.last_result = result
         return result

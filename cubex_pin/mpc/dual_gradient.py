@@ -20,6 +20,18 @@ The dual (lam, lam_old) persists across control steps, as in the thesis' code
 the momentum restarts.  The optional ``"shift"`` warm start moves lam one stage
 forward (the thesis' proposal, Section 3.10.2, applied to the dual).
 
+``stop="residual"`` is that rule (default: the published iteration counts).
+``stop="u0"`` also requires the :class:`~cubex_pin.mpc.solution.U0Certificate`
+bound on max_j |u0_j - u0*_j| to be <= ``u0_tol`` (A), evaluated only where
+the residual test passes: the residual alone does not bound the current
+(2.6e-4 A off on a corner start at 1e-5).
+
+The ``factored`` variant keeps its dual as q = Z Lc^-T lam, q_k = y_k - A^T
+y_{k+1} for the multiplier y = P^T lam: a linear change of variables (same
+iterates), but the state entries of w are -H^-1 q directly, not a difference
+of two large y (|y| ~ 600, |q| ~ 10 on the corner) -- what held float32 at
+||D w - d||_inf ~ 2e-5 (:mod:`cubex_pin.mpc.codegen`).
+
 The preconditioners (full, banded, factored) and their Lipschitz constants are
 :mod:`cubex_pin.mpc.preconditioner`'s.
 """
@@ -27,23 +39,23 @@ The preconditioners (full, banded, factored) and their Lipschitz constants are
 from __future__ import annotations
 
 import math
-
 import time
 from typing import Literal
 
 import numpy as np
-import scipy.linalg as sla
 from scipy.linalg.lapack import dtbtrs
 
 from ..errors import DivergenceError, ProblemError
 from ..validate import WARM_STARTS
-from .preconditioner import (band, cholesky_factor, clean_structural_zeros, lipschitz_constant,
-                             lower_band_storage)
+from .preconditioner import (cholesky_factor, clean_structural_zeros, lipschitz_constant,
+                             lower_band_storage, stage_difference, stage_difference_band,
+                             variant_preconditioner)
 from .problem import MPCProblem
-from .solution import CONVERGED, DIVERGED, MAX_ITER, SolveResult
+from .solution import CONVERGED, DIVERGED, MAX_ITER, SolveResult, U0Certificate
 
 Variant = Literal["full", "banded", "factored", "custom"]
 WarmStart = Literal["previous", "shift", "cold"]
+StopRule = Literal["residual", "u0"]
 
 #: Algorithm 1 stopping tolerance on ||D w - d||_inf (9.3).
 DEFAULT_TOL = 1e-5
@@ -51,24 +63,34 @@ DEFAULT_TOL = 1e-5
 DEFAULT_MAX_ITER = 500
 #: neq * nz below which the explicit variant forms D w densely (see __init__)
 DENSE_RESIDUAL_MAX_ENTRIES = 20000
-#: Divergence: the residual grew by this factor over its first value in the solve.
-#: With a valid L the residual of the accelerated method stays within a modest
-#: multiple of its start (O(1)-O(10) here); a too small L grows it geometrically.
+#: Divergence: the residual grew by this factor over its first value in the solve (with a
+#: valid L it stays within O(1)-O(10) of its start; a too small L grows it geometrically).
 DIVERGENCE_FACTOR = 1e4
-#: Divergence at the iteration cap: the residual ended this many times above its
-#: first value (slow growth; a valid L that is merely slow ends near or below it).
+#: Divergence at the cap: the residual ended this many times above its first value.
 CAP_GROWTH = 10.0
 
 VARIANTS = ("full", "banded", "factored", "custom")
+STOP_RULES = ("residual", "u0")
+#: Default bound on max |u0 - u0*| of ``stop="u0"`` (A): half the project's 2e-4 A target,
+#: the rest left to the reference solver and to float32 round-off.
+DEFAULT_U0_TOL = 1e-4
 
 
 # ------------------------------------------------------------------ matrices
 def _check_options(variant: str, warm_start: str, on_divergence: str, tol: float,
                    max_iter: int, m: int | None, P: np.ndarray | None,
-                   L: float | None = None) -> None:
+                   L: float | None = None, stop: str = "residual",
+                   u0_tol: float = DEFAULT_U0_TOL) -> None:
     """The constructor's argument checks (ProblemError naming the value)."""
-    if L is not None and not (isinstance(L, (int, float, np.floating)) and not isinstance(L, bool)
-                              and math.isfinite(L) and L > 0.0):
+    def positive(x) -> bool:
+        return isinstance(x, (int, float, np.floating)) and not isinstance(x, bool) \
+            and math.isfinite(x) and x > 0.0
+
+    if stop not in STOP_RULES:
+        raise ProblemError(f"stop = {stop!r}: expected one of {STOP_RULES}")
+    if not positive(u0_tol):
+        raise ProblemError(f"u0_tol = {u0_tol!r}: expected a finite bound > 0 (A)")
+    if L is not None and not positive(L):
         # an infinite L makes every step 1/L = 0: the dual never moves and every solve
         # stops at the iteration cap
         raise ProblemError(f"L = {L!r}: expected a finite Lipschitz constant > 0")
@@ -78,7 +100,7 @@ def _check_options(variant: str, warm_start: str, on_divergence: str, tol: float
         raise ProblemError(f"warm_start = {warm_start!r}: expected one of {WARM_STARTS}")
     if on_divergence not in ("raise", "status"):
         raise ProblemError(f"on_divergence = {on_divergence!r}: expected 'raise' or 'status'")
-    if not (isinstance(tol, (int, float, np.floating)) and math.isfinite(tol) and tol > 0.0):
+    if not positive(tol):
         raise ProblemError(f"tol = {tol!r}: expected a finite number > 0")
     if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) \
             or max_iter < 1:
@@ -113,27 +135,29 @@ class FastDualGradient:
     tol : float
         Stop when ||D w - d||_inf <= tol (9.3); 1e-5 as the thesis (problem units:
         rad and rad/s of the predicted states).
+    stop : {"residual", "u0"}
+        ``"residual"``: the thesis' rule.  ``"u0"``: also require the certified
+        bound on max |u0 - u0*| to be at most ``u0_tol`` (module docstring);
+        needs bounds on the inputs only.
+    u0_tol : float
+        Bound on max_j |u0_j - u0*_j| of ``stop="u0"`` (A).
     max_iter : int
         Iteration cap (500, Section 3.10.2).
     warm_start : {"previous", "shift", "cold"}
-        ``"previous"``: start from the last dual (the thesis' code).  ``"shift"``:
-        move the dual one stage forward and repeat the last stage (the thesis'
-        proposal).  ``"cold"``: zero dual every solve (lam_0 = 0, Algorithm 1 line 8).
+        The last dual (the thesis' code); the dual moved one stage forward (the
+        thesis' proposal); or zero every solve (lam_0 = 0, Algorithm 1 line 8).
     on_divergence : {"raise", "status"}
-        On detected divergence raise :class:`~cubex_pin.errors.DivergenceError`
-        (default) or return a result with status ``"diverged"``.  The dual is
-        reset to 0 either way.
+        Raise :class:`~cubex_pin.errors.DivergenceError` (default) or return
+        status ``"diverged"``; the dual is reset to 0 either way.
     divergence_factor : float
-        Divergence is declared when the residual exceeds this multiple of its
-        first value in the solve, or is not finite, or when the cap is reached
-        with the residual above :data:`CAP_GROWTH` times its first value.  A
-        cap reached otherwise is status ``"max_iter"`` (never ``"converged"``).
+        Divergence: the residual above this multiple of its first value, not
+        finite, or above :data:`CAP_GROWTH` times it at the cap (else the cap is
+        status ``"max_iter"``, never ``"converged"``).
 
     Notes
     -----
-    The ``factored`` variant stores the banded Lc; the others store
-    G = -H^-1 D^T P^T (nz x neq) and P / L (neq x neq) as dense arrays, so each
-    iteration is two BLAS matrix-vector products.
+    ``factored`` stores the banded Lc; the others G = -H^-1 D^T P^T and P / L
+    as dense arrays: two BLAS matrix-vector products per iteration.
     """
 
     def __init__(self, problem: MPCProblem, variant: Variant = "full", *,
@@ -141,16 +165,15 @@ class FastDualGradient:
                  tol: float = DEFAULT_TOL, max_iter: int = DEFAULT_MAX_ITER,
                  warm_start: WarmStart = "previous",
                  on_divergence: Literal["raise", "status"] = "raise",
-                 divergence_factor: float = DIVERGENCE_FACTOR) -> None:
-        _check_options(variant, warm_start, on_divergence, tol, max_iter, m, P, L)
-        self.problem = problem
-        self.variant = variant
+                 divergence_factor: float = DIVERGENCE_FACTOR, stop: StopRule = "residual",
+                 u0_tol: float = DEFAULT_U0_TOL) -> None:
+        _check_options(variant, warm_start, on_divergence, tol, max_iter, m, P, L, stop, u0_tol)
+        self.problem, self.variant, self.warm_start = problem, variant, warm_start
         self.m = None if m is None else int(m)
-        self.tol = float(tol)
-        self.max_iter = int(max_iter)
-        self.warm_start = warm_start
-        self.on_divergence = on_divergence
-        self.divergence_factor = float(divergence_factor)
+        self.tol, self.max_iter = float(tol), int(max_iter)
+        self.on_divergence, self.divergence_factor = on_divergence, float(divergence_factor)
+        self.stop, self.u0_tol = stop, float(u0_tol)
+        self.certificate = U0Certificate(problem) if stop == "u0" else None
 
         hdiag = problem.hessian_diagonal()  # raises for a non-diagonal H
         self._hinv = 1.0 / hdiag
@@ -158,24 +181,20 @@ class FastDualGradient:
         self._has_c = bool(np.any(self._c))
         self._lb, self._ub = problem.lb.copy(), problem.ub.copy()
         nx, nu, N = problem.nx, problem.nu, problem.N
-        self._AT = np.ascontiguousarray(problem.A.T)
-        self._BT = np.ascontiguousarray(problem.B.T)
-        self._negA = np.ascontiguousarray(-problem.A)
-        self._negB = np.ascontiguousarray(-problem.B)
+        self._AT, self._BT = np.ascontiguousarray(problem.A.T), np.ascontiguousarray(problem.B.T)
+        self._negA, self._negB = np.ascontiguousarray(-problem.A), np.ascontiguousarray(-problem.B)
 
         self._set_preconditioner(P, L)
         if not self.L > 0.0:
             raise ProblemError(f"L = {self.L}: expected > 0")
 
-        # persistent dual and work arrays (no allocation in the loop)
-        self._lam = np.zeros(problem.neq)
-        self._lam_old = np.zeros(problem.neq)
-        self._mu = np.zeros(problem.neq)
-        self._r = np.zeros(problem.neq)
-        self._w = np.zeros(problem.nz)
+        # persistent dual (lam; q for the factored form) and work arrays (no allocation)
+        self._lam, self._lam_old, self._mu, self._r = (np.zeros(problem.neq) for _ in range(4))
+        self._w, self._bound = np.zeros(problem.nz), math.nan
         self._tmp_x = np.zeros((N, nx))
         self._R = self._r.reshape(N, nx)
         self._W = self._w.reshape(N, nx + nu)
+        self._Wu, self._pre = self._W[:, :nu], np.zeros((N, nu))  # inputs after/before mid()
         # small problems: one dense D w is cheaper than the four structured products
         # of _residual (numpy's per-call overhead dominates below ~2e4 entries)
         self._D_dense = (np.ascontiguousarray(problem.D)
@@ -191,17 +210,9 @@ class FastDualGradient:
             self.L = 1.0 if L is None else float(L)
             self.Lc = clean_structural_zeros(Lc)
             self._ab = lower_band_storage(self.Lc)
+            self._zb = stage_difference_band(problem)  # q = Z y, Z = I - shift A^T
             return
-        if variant == "full":
-            P = sla.solve_triangular(Lc, np.eye(problem.neq), lower=True)
-        elif variant == "banded":
-            P = band(sla.solve_triangular(Lc, np.eye(problem.neq), lower=True), self.m)
-        else:
-            P = np.asarray(P, dtype=float)
-            if P.shape != (problem.neq, problem.neq) or not np.all(np.isfinite(P)):
-                raise ProblemError(f"P has shape {P.shape} or non-finite entries: "
-                                   f"expected a finite ({problem.neq}, {problem.neq}) array")
-        self.P = P
+        self.P = P = variant_preconditioner(problem, variant, Lc, self.m, P)
         if L is None:
             L = 1.0 if variant == "full" else lipschitz_constant(problem, P)
         self.L = float(L)
@@ -223,6 +234,8 @@ class FastDualGradient:
     @property
     def lam(self) -> np.ndarray:
         """Copy of the current (preconditioned) dual variable."""
+        if self.variant == "factored":  # lam = Lc^T y, y = Z^-1 q
+            return self.Lc.T @ dtbtrs(self._zb, self._lam, uplo="U", diag="U")[0].ravel()
         return self._lam.copy()
 
     def reset(self) -> None:
@@ -236,9 +249,9 @@ class FastDualGradient:
         Returns
         -------
         SolveResult
-            ``z`` the last iterate w (within the bounds), ``u0 = w[:nu]``,
-            ``iterations`` the number of w evaluations, ``residual`` its
-            ||D w - d||_inf, ``status`` converged / max_iter / diverged.
+            ``z`` the last iterate w (within the bounds), ``u0 = w[:nu]``, ``iterations``
+            (w evaluations), ``residual`` ||D w - d||_inf, ``status``, ``u0_bound``
+            (the certified bound of w with ``stop="u0"``, else nan).
 
         Raises
         ------
@@ -260,7 +273,10 @@ class FastDualGradient:
             iters, res, first = self._iterate_explicit(d)
         elapsed = time.perf_counter() - start
         w = self._w.copy()
-        if res <= self.tol:
+        if not res <= self.tol:
+            self._bound = math.nan  # not evaluated for the returned iterate
+        certified = self.stop == "residual" or self._bound <= self.u0_tol
+        if res <= self.tol and certified:
             status = CONVERGED
         elif not np.isfinite(res) or res > self.divergence_factor * first or (
                 iters >= self.max_iter and res > CAP_GROWTH * first):
@@ -277,7 +293,7 @@ class FastDualGradient:
                     f"{self.exact_lipschitz():.4g}")
         result = SolveResult(z=w, u0=w[: self.problem.nu].copy(), iterations=iters,
                              status=status, residual=float(res), solve_time_s=elapsed,
-                             solver=self.name, detail=status)
+                             solver=self.name, detail=status, u0_bound=self._bound)
         self.last_result = result
         return result
 
@@ -307,11 +323,28 @@ class FastDualGradient:
 
     # -------------------------------------------------------------- internals
     def _shift(self) -> None:
-        """Move the dual one stage forward, repeating the last stage."""
+        """Move the dual lam one stage forward, repeating the last stage."""
         nx = self.problem.nx
-        lam = self._lam
+        lam = self.lam
         lam[:-nx] = lam[nx:].copy()
+        if self.variant == "factored":  # back to q = Z Lc^-T lam
+            y, _ = dtbtrs(self._ab, lam, uplo="L", trans="T")
+            lam = stage_difference(y.ravel(), self._negA)
+        self._lam[:] = lam
         self._lam_old[:] = lam
+
+    def _certify(self, pre_u: np.ndarray, s: np.ndarray | None = None,
+                 yr: np.ndarray | None = None) -> bool:
+        """Bound |u0 - u0*| for the current w; True when it is within u0_tol.
+
+        Without s, yr (explicit variants: P r is not Lc^-1 r for a banded P) the
+        certificate solves with Lc itself.
+        """
+        cert, w_u = self.certificate, self._Wu
+        bound = (cert.bound_from_residual(pre_u, w_u, self._r) if s is None
+                 else cert.bound(pre_u, w_u, s, yr))
+        self._bound = float(bound.max())
+        return self._bound <= self.u0_tol
 
     def _residual(self) -> float:
         """r = D w - d with the structure of (3.55): x_{k+1} - A x_k - B u_k."""
@@ -333,8 +366,9 @@ class FastDualGradient:
         lam, lam_old, mu, r, w = self._lam, self._lam_old, self._mu, self._r, self._w
         tol, limit_factor, has_c = self.tol, self.divergence_factor, self._has_c
         D = self._D_dense
+        u0, pre, Wu = self.stop == "u0", self._pre, self._Wu
         res = first = np.inf
-        i = 0
+        i, certified = 0, False
         while i < self.max_iter:
             beta = (i - 1.0) / (i + 2.0)
             np.subtract(lam, lam_old, out=mu)
@@ -343,6 +377,8 @@ class FastDualGradient:
             np.dot(G, mu, out=w)
             if has_c:
                 w += c
+            if u0:
+                np.copyto(pre, Wu)
             np.maximum(w, lb, out=w)  # mid(lb, ub, .) with the ufuncs: less overhead
             np.minimum(w, ub, out=w)  # than np.clip's wrapper
             if D is None:
@@ -351,58 +387,64 @@ class FastDualGradient:
                 np.dot(D, w, out=r)
             r -= d
             res = float(np.abs(r).max())
+            if res <= tol and (not u0 or self._certify(pre)):
+                certified = True
             lam, lam_old = lam_old, lam
             np.dot(PL, r, out=lam)
             lam += mu
             i += 1
             if i == 1:
                 first = res
-            if res <= tol or not res <= limit_factor * first:
+            if certified or not res <= limit_factor * first:
                 break
         self._finish(lam, lam_old)
         return i, res, first
 
     def _iterate_factored(self, d: np.ndarray) -> tuple[int, float, float]:
-        nu = self.problem.nu
-        ab, hinv, lb, ub, c = self._ab, self._hinv, self._lb, self._ub, self._c
-        lam, lam_old, mu, r, w = self._lam, self._lam_old, self._mu, self._r, self._w
-        W, negA, negB, nx = self._W, self._negA, self._negB, self.problem.nx
-        Wu, Wx = W[:, :nu], W[:, nu:]
+        """Algorithm 1 on q = Z Lc^-T lam (module docstring): same iterates, better float."""
+        nu, nx = self.problem.nu, self.problem.nx
+        ab, zb, hinv, lb, ub, c = self._ab, self._zb, self._hinv, self._lb, self._ub, self._c
+        q, q_old, qm, r, w = self._lam, self._lam_old, self._mu, self._r, self._w
+        W, negB = self._W, self._negB
+        Wu, Wx, Qm = W[:, :nu], W[:, nu:], qm.reshape(-1, nx)
         inv_L = 1.0 / self.L
         tol, limit_factor, has_c = self.tol, self.divergence_factor, self._has_c
+        u0, pre, Wu = self.stop == "u0", self._pre, self._Wu
         res = first = np.inf
-        i = 0
+        i, certified = 0, False
         while i < self.max_iter:
             beta = (i - 1.0) / (i + 2.0)
-            np.subtract(lam, lam_old, out=mu)
-            mu *= beta
-            mu += lam
-            # y = P^T mu = Lc^-T mu (banded back substitution)
-            y, _ = dtbtrs(ab, mu, uplo="L", trans="T")
-            Y = y.reshape(-1, nx)
-            # D^T y by stages of (3.55): u_k <- -B^T y_k, x_{k+1} <- y_k - A^T y_{k+1}
-            np.matmul(Y, negB, out=Wu)
-            np.matmul(Y[1:], negA, out=Wx[:-1])
-            Wx[:-1] += Y[:-1]
-            Wx[-1] = Y[-1]
-            # w = mid(lb, ub, c - H^-1 D^T y)
-            w *= -hinv
+            np.subtract(q, q_old, out=qm)
+            qm *= beta
+            qm += q
+            # y = Z^-1 q (y_k = q_k + A^T y_{k+1}); D^T y by stages of (3.55):
+            # u_k <- -B^T y_k, x_{k+1} <- y_k - A^T y_{k+1} = q_k (no cancellation)
+            y, _ = dtbtrs(zb, qm, uplo="U", trans="N", diag="U")
+            np.matmul(y.reshape(-1, nx), negB, out=Wu)
+            Wx[:] = Qm
+            w *= -hinv  # w = mid(lb, ub, c - H^-1 D^T y)
             if has_c:
                 w += c
+            if u0:
+                np.copyto(pre, Wu)
             np.maximum(w, lb, out=w)
             np.minimum(w, ub, out=w)
             self._residual()
             r -= d
             res = float(np.abs(r).max())
-            lam, lam_old = lam_old, lam
-            step, _ = dtbtrs(ab, r, uplo="L", trans="N")
+            s, _ = dtbtrs(ab, r, uplo="L", trans="N")  # Lc^-1 r
+            dy, _ = dtbtrs(ab, s, uplo="L", trans="T")  # Lc^-T Lc^-1 r
+            if res <= tol and (not u0 or self._certify(pre, s.ravel(), dy.ravel())):
+                certified = True
+            q, q_old = q_old, q
+            stage_difference(dy.ravel(), self._negA, out=q)  # q+ = qm + Z dy / L (line 17)
             if inv_L != 1.0:
-                step *= inv_L
-            np.add(mu, step.ravel(), out=lam)
+                q *= inv_L
+            q += qm
             i += 1
             if i == 1:
                 first = res
-            if res <= tol or not res <= limit_factor * first:
+            if certified or not res <= limit_factor * first:
                 break
-        self._finish(lam, lam_old)
+        self._finish(q, q_old)
         return i, res, first

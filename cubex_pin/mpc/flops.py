@@ -105,8 +105,8 @@ def implementation_flops(problem: MPCProblem, variant: str = "factored",
     variant : {"explicit", "factored", "thesis-appendix-b"}
         ``"explicit"``: w = mid(G mu) with G = -H^-1 D^T P^T, r = D w - d,
         lam = mu + P r / L, with only the nonzeros of G and P.
-        ``"factored"``: P applied by two banded triangular solves with Lc (the
-        full P).  ``"thesis-appendix-b"``: the thesis' listing, with
+        ``"factored"``: the full P applied by two banded triangular solves with
+        Lc, on the dual q = Z Lc^-T lam.  ``"thesis-appendix-b"``: the thesis' listing, with
         ``LPD * w`` and ``miHDtPt * mu`` and its own stopping test.
     P : ndarray, optional
         Preconditioner for ``"explicit"`` and ``"thesis-appendix-b"``
@@ -131,14 +131,20 @@ def implementation_flops(problem: MPCProblem, variant: str = "factored",
         else:
             steps["lam = mu + LPD w - LP d (17)"] = 2 * M + 2 * neq
     elif variant == "factored":
+        # the dual as q = Z Lc^-T lam (dual_gradient): y = Z^-1 q and Z dy cost a stage
+        # recursion with A^T each (2 per nonzero of A per stage but the last), and both
+        # triangular solves act on r; u from y (2 per nonzero of B), x from q (1 each)
         nnz_L = structural_nnz(cholesky_factor(problem))
+        nnz_A, nnz_B = structural_nnz(problem.A), structural_nnz(problem.B)
         # a triangular solve: 2 per off-diagonal nonzero, 1 per (inverse) diagonal
         solve = 2 * (nnz_L - neq) + neq
-        steps["y = Lc^-T mu (15)"] = solve
-        steps["w = mid(-H^-1 D^T y) (15)"] = 2 * nnz_D + nz + _bounded_sides(problem)
+        recursion = 2 * nnz_A * (problem.N - 1)
+        steps["y = Z^-1 mu (15)"] = recursion
+        steps["w = mid(-H^-1 D^T y) (15)"] = (2 * nnz_B * problem.N + nz
+                                               + _bounded_sides(problem))
         steps["r = D w - d (16)"] = 2 * nnz_D + problem.nx
         steps["||r||_inf (16)"] = 2 * neq
-        steps["lam = mu + Lc^-1 r (17)"] = solve + neq
+        steps["q = mu + Z Lc^-T Lc^-1 r (17)"] = 2 * solve + recursion + 2 * neq
     else:
         raise ProblemError(f"variant = {variant!r}: expected 'explicit', 'factored' or "
                            "'thesis-appendix-b'")

@@ -14,7 +14,9 @@ Preconditioners
 ``factored``
     The full P applied through Lc, which is banded for MPC (bandwidth < 2 nx),
     by two banded triangular solves: O(N nx^2) per iteration instead of
-    O((N nx)^2), same iterates as ``full`` to round-off.
+    O((N nx)^2), same iterates as ``full`` to round-off.  Its dual is kept as
+    q = Z Lc^-T lam with the stage difference Z y = (y_k - A^T y_{k+1})_k
+    (:func:`stage_difference`, :func:`stage_difference_band`).
 """
 
 from __future__ import annotations
@@ -138,6 +140,55 @@ def clean_structural_zeros(M: np.ndarray, rel_tol: float = STRUCTURAL_ZERO) -> n
     M = M.copy()
     M[np.abs(M) <= rel_tol * np.abs(M).max(initial=0.0)] = 0.0
     return M
+
+
+def variant_preconditioner(problem: MPCProblem, variant: str, Lc: np.ndarray,
+                           m: int | None = None, P: np.ndarray | None = None) -> np.ndarray:
+    """P of an explicit variant: ``"full"`` Lc^-1 (3.59), ``"banded"`` (3.60), ``"custom"`` P.
+
+    Raises
+    ------
+    ProblemError
+        If a custom P is not a finite (neq, neq) array.
+    """
+    if variant == "full":
+        return sla.solve_triangular(Lc, np.eye(problem.neq), lower=True)
+    if variant == "banded":
+        return band(sla.solve_triangular(Lc, np.eye(problem.neq), lower=True), m)
+    P = np.asarray(P, dtype=float)
+    if P.shape != (problem.neq, problem.neq) or not np.all(np.isfinite(P)):
+        raise ProblemError(f"P has shape {P.shape} or non-finite entries: "
+                           f"expected a finite ({problem.neq}, {problem.neq}) array")
+    return P
+
+
+def stage_difference_band(problem: MPCProblem) -> np.ndarray:
+    """LAPACK upper band storage of Z = I - shift(A^T): (Z y)_k = y_k - A^T y_{k+1}.
+
+    Z is unit upper triangular with bandwidth 2 nx - 1; ``dtbtrs(ab, q, uplo="U",
+    diag="U")`` gives y = Z^-1 q, i.e. y_{N-1} = q_{N-1}, y_k = q_k + A^T y_{k+1}.
+    """
+    nx, neq = problem.nx, problem.neq
+    Z = np.eye(neq)
+    for k in range(problem.N - 1):
+        Z[k * nx:(k + 1) * nx, (k + 1) * nx:(k + 2) * nx] = -problem.A.T
+    kd = 2 * nx - 1
+    ab = np.zeros((kd + 1, neq))
+    for k in range(kd + 1):  # ab[kd + i - j, j] = Z[i, j]
+        ab[kd - k, k:] = np.diagonal(Z, k)
+    return ab
+
+
+def stage_difference(y: np.ndarray, negA: np.ndarray, out: np.ndarray | None = None
+                     ) -> np.ndarray:
+    """q = Z y: q_k = y_k - A^T y_{k+1}, q_{N-1} = y_{N-1} (``negA`` = -A), shape (neq,)."""
+    nx = negA.shape[0]
+    out = np.empty_like(y) if out is None else out
+    Y, Q = y.reshape(-1, nx), out.reshape(-1, nx)
+    np.matmul(Y[1:], negA, out=Q[:-1])
+    Q[:-1] += Y[:-1]
+    Q[-1] = Y[-1]
+    return out
 
 
 # ------------------------------------------------------------------ solver

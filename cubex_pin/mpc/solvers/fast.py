@@ -32,7 +32,10 @@ class DualGradientAdapter:
     def info(self) -> dict[str, Any]:
         ref = getattr(self.impl, "reference", self.impl)
         out = {"solver": self.name, "variant": ref.variant, "m": ref.m, "L": ref.L,
-               "tol": ref.tol, "max_iter": ref.max_iter, "warm_start": ref.warm_start}
+               "tol": ref.tol, "max_iter": ref.max_iter, "warm_start": ref.warm_start,
+               "stop": ref.stop}
+        if ref.stop == "u0":
+            out["u0_tol_A"] = ref.u0_tol
         if hasattr(self.impl, "dtype"):
             out["dtype"] = self.impl.dtype
         return out
