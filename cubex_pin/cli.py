@@ -17,13 +17,13 @@ import argparse
 import sys
 import warnings
 
-from .commands import (bench, calibrate, cog, compare, export_mjcf, log, run, simulate, verify,
-                       virtual_cube)
+from .commands import (bench, bench_target, calibrate, cog, compare, export_c, export_mjcf, log,
+                       pil, run, simulate, sweep, verify, virtual_cube)
 from .errors import CubexError
 
 #: the sub-commands, in the order shown by --help
-COMMANDS = (verify, simulate, cog, compare, bench, calibrate, run, virtual_cube, log,
-            export_mjcf)
+COMMANDS = (verify, simulate, cog, sweep, compare, bench, calibrate, run, virtual_cube, log,
+            export_mjcf, export_c, bench_target, pil)
 
 
 class _Parser(argparse.ArgumentParser):

@@ -277,3 +277,119 @@ def test_readme_monte_carlo_sweep():
     fell = sum(1 for r in rows if r["fell"])
     assert all(r["status"] == "ok" for r in rows)
     assert f"{len(rows) - fell} balance, {fell} fall" in " ".join(README.split())
+
+
+# ------------------------------------------------------------ the STM32F4 figures
+def _toolchain_is_the_readmes() -> bool:
+    """Sizes and instruction counts are exact for the README's compiler, Debian's gcc 12.2."""
+    import shutil
+    import subprocess
+
+    gcc = shutil.which("arm-none-eabi-gcc")
+    if gcc is None:
+        return False
+    return " 12.2." in subprocess.run([gcc, "--version"], capture_output=True,
+                                      text=True).stdout.splitlines()[0]
+
+
+def _target_available() -> None:
+    import os
+    import shutil
+
+    missing = [t for t in ("arm-none-eabi-gcc", "qemu-system-arm") if shutil.which(t) is None]
+    if missing:
+        hint = "apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm"
+        if os.environ.get("CI"):
+            pytest.fail(f"{missing} missing: {hint}")
+        pytest.skip(f"{missing} missing: {hint}")
+
+
+def _n(value: float) -> str:
+    return f"{value:,.0f}"
+
+
+def _e(value: float) -> str:
+    """3 significant digits as the README prints them: 9.72e-5, not 9.72e-05."""
+    return f"{value:.3g}".replace("e-0", "e-")
+
+
+@pytest.mark.parametrize("system", ["corner", "edge"])
+def test_readme_target_table(system, tmp_path):
+    from cubex_pin.commands.bench_target import bench_target
+
+    _target_available()
+    r = bench_target(system, tmp_path, with_mix=system == "corner")
+    col = 0 if system == "corner" else 1
+    table = {}
+    start = README.index("| | corner | edge |")
+    for line in README[start:].splitlines()[2:]:
+        if not line.startswith("|"):
+            break
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        table[cells[0]] = cells[1 + col]
+    lib = r["sizes"]["exported_library"]["firmware"]
+    fw = r["sizes"]["firmware"]
+    ips = r["instructions_per_solve"]
+    iters = r["iterations"]["target"]
+    cold_label = next(k for k in table if k.startswith("instructions, cold solve"))
+    iterations = re.search(r"\((\d+) / (\d+) iterations\)", cold_label).groups()
+    assert str(iters[0]) == iterations[col]
+    exact = {
+        "exported library (MPC, estimator, safety; init + step linked), flash / RAM":
+            f"{_n(lib['flash'])} B / {_n(lib['ram'])} B",
+        "benchmark firmware (kernel with `stop=\"u0\"`), flash / RAM":
+            f"{_n(fw['flash'])} B / {_n(fw['ram'])} B",
+        "instructions, warm solve, median": _n(ips["warm_median"]),
+        cold_label: _n(ips["cold"]),
+    }
+    if _toolchain_is_the_readmes():
+        for key, value in exact.items():
+            assert table[key] == value, key
+    # another gcc schedules differently; the claims are the fractions of the budget
+    assert table["of 1 MB flash / 192 KB RAM"] == (
+        f"{100 * fw['flash_fraction']:.1f} % / {100 * fw['ram_fraction']:.1f} %")
+    cold, warm = ips["estimates"]["cold"], ips["estimates"]["warm_median"]
+
+    def span(e):
+        return f"{e['ms_low']:.2g}-{e['ms_high']:.3g} ms"
+    assert r["u0"]["bit_identical"] and r["iterations"]["capped_solves"] == 0
+    if _toolchain_is_the_readmes():
+        assert table["estimated cold solve at 168 MHz, CPI 1.0-1.6"] == span(cold)
+        assert table["estimated warm median at 168 MHz, CPI 1.0-1.6"] == span(warm)
+    if system == "corner":
+        u0 = r["u0"]["max_abs_diff_target_reference_A"]
+        assert f"float32 kernel is within {_e(u0)} A of u0*" in " ".join(README.split())
+        mix = r["instruction_mix"]
+        worst = ips["estimates_mix_cpi"]["cold"]["ms_high"]
+        assert (f"CPI {mix['cpi_best']:.2f}-{mix['cpi_worst']:.2f}, i.e. up to {worst:.1f} ms"
+                in " ".join(README.split()))
+
+
+@pytest.mark.slow
+def test_readme_pil_run(tmp_path):
+    from cubex_pin.embedded.pil import run_pil
+
+    _target_available()
+    r = run_pil("corner", 10.0, tmp_path, progress=False)
+    flat = " ".join(README.split())
+    assert r["outcome"] == "balanced" and r["steps_run"] == 625
+    assert f"balances all {r['steps_run']} periods" in flat
+    assert f"mean {r['currents']['mean_abs_A']:.3f} A" in flat
+    d = r["u0_difference"]
+    assert f"to {1e3 * d['replay']['max_abs_A']:.0f} mA" in flat
+    assert f"at most {1e3 * d['closed_loop']['max_abs_A']:.0f} mA" in flat
+    ipp = r["instructions_per_period"]
+    assert (f"{_n(ipp['mean'])} instructions per period on average and {_n(ipp['max'])} at "
+            f"most ({100 * ipp['max_fraction_of_period']:.1f} %") in flat
+    link = r["link"]
+    assert link["host"]["timeouts"] == 0 and link["host"]["crc_errors"] == 0
+    assert link["mcu"]["crc_errors"] == 0 and link["mcu"]["cobs_errors"] == 0
+
+
+def test_readme_corner_u0_error():
+    """The full-P fast method at the corner spec's stop rule, over all 525 QPs (timing off)."""
+    spec = default_spec("corner").replace(timing__repeats=1)
+    run = run_comparison(spec, None, ["dual-gradient"], tables=False)
+    (row,) = summarize(run)
+    assert (f"meets max |u0 − u0*| ≤ 2e-4 A: {_e(row.max_abs_u0_error_A)} A"
+            in " ".join(README.split()))

@@ -1,0 +1,72 @@
+"""``cubex export-c --system corner|edge [--params FILE] [--controller mpc|lqr]
+[--dtype float32|float64] [--calibration FILE] [--tol TOL] [--stop residual|u0] [--u0-tol A]
+[--cog-finder none|orthogonal] [--cog-gain C] --out DIR``: the firmware's C library."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from . import inputs_checked
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "export-c", help="write the controller, estimator and safety layer as a C99 library",
+        description="Writes a self-contained C99 library for the cube's STM32F4 firmware: the "
+                    "estimator chain (raw IMU and encoder counts to the deviation state), the "
+                    "MPC (Algorithm 1, generated) or the LQR, the safety rules and one entry "
+                    "point cubex_controller_step(); static memory only, no dependencies "
+                    "beyond <math.h>. Same inputs give the same bytes. See DIR/API.md.")
+    parser.add_argument("--system", required=True, choices=("corner", "edge"))
+    parser.add_argument("--params", metavar="FILE", help="TOML parameter file (cube and "
+                                                         "[sensors])")
+    parser.add_argument("--controller", choices=("mpc", "lqr"), default="mpc")
+    parser.add_argument("--dtype", choices=("float32", "float64"), default="float32",
+                        help="real type of the library (default float32: the Cortex-M4F's FPU)")
+    parser.add_argument("--calibration", metavar="FILE",
+                        help="calibration.toml from `cubex calibrate` (default: nominal, no "
+                             "bias, IMUs aligned with the body, equal weights)")
+    parser.add_argument("--tol", type=float, default=None, metavar="TOL",
+                        help="MPC stopping tolerance on ||D w - d||_inf (default the thesis' "
+                             "1e-5; float32 has a floor near 2e-5 on the corner, 1e-4 "
+                             "converges at every step)")
+    parser.add_argument("--stop", choices=("residual", "u0"), default=None,
+                        help="MPC stopping rule: the thesis' residual test (default), or "
+                             "also a certified bound on the u0 error (--u0-tol)")
+    parser.add_argument("--u0-tol", type=float, default=None, metavar="A",
+                        help="bound on max|u0 - u0*| (A) of --stop u0")
+    parser.add_argument("--cog-finder", choices=("none", "orthogonal", "orthogonal-7.16"),
+                        default="none",
+                        help="centre-of-gravity finder as the setpoint (Chapter 7; "
+                             "orthogonal = Algorithm 2 with (7.14), orthogonal-7.16 with (7.16), "
+                             "which `cubex cog` shows is robust to a misaligned gravity "
+                             "vector); default the fixed nominal equilibrium")
+    parser.add_argument("--cog-gain", type=float, default=None, metavar="C",
+                        help="the finder's gain c per period (default its own)")
+    parser.add_argument("--out", required=True, metavar="DIR")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..embedded.export import export_c
+    from ..errors import ParameterError
+
+    with inputs_checked():
+        given = {"tol": args.tol, "stop": args.stop, "u0_tol": args.u0_tol}
+        options = {k: v for k, v in given.items() if v is not None}
+        if options and args.controller != "mpc":
+            flags = ", ".join("--" + k.replace("_", "-") for k in options)
+            raise ParameterError(f"{flags}: MPC options, given with --controller lqr")
+        if args.u0_tol is not None and args.stop != "u0":
+            raise ParameterError("--u0-tol applies with --stop u0 only")
+    print(f"cubex export-c: generating the {args.system} {args.controller} library "
+          f"({args.dtype}; the host compiler measures the struct sizes)", file=sys.stderr)
+    files = export_c(args.system, args.out, params=args.params, controller=args.controller,
+                     dtype=args.dtype, calibration=args.calibration,
+                     solver_options=options or None, cog_finder=args.cog_finder,
+                     cog_gain=args.cog_gain)
+    folder = files[0].parent
+    print(f"wrote {len(files)} files to {folder}: {', '.join(f.name for f in files)} "
+          f"({args.system}, {args.controller}, {args.dtype}; see {folder / 'API.md'})")
+    return 0

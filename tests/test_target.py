@@ -1,0 +1,256 @@
+"""The MPC kernel on an emulated Cortex-M4F: build, QEMU run, instruction counting, u0.
+
+Needs arm-none-eabi-gcc + newlib and qemu-system-arm: without them these tests
+skip, except under CI (environment variable CI set), where they fail with the
+install line.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cubex_pin.commands import bench_target as bt
+from cubex_pin.embedded import cycles, qemu, target
+from cubex_pin.errors import ParameterError
+
+FIRMWARE = target.FIRMWARE_DIR
+
+
+def _require(finder):
+    try:
+        return finder()
+    except (target.ToolchainNotFound, qemu.QemuNotFound) as exc:  # the message has the hint
+        if os.environ.get("CI"):
+            pytest.fail(f"CI must have the firmware tools: {exc}")
+        pytest.skip(str(exc))
+
+
+@pytest.fixture(scope="module")
+def tools():
+    _require(target.find_toolchain)
+    _require(qemu.find_qemu)
+
+
+@pytest.fixture(scope="module")
+def edge_result(tools, tmp_path_factory):
+    """The bench-target pipeline on the edge: 125 solves and the traced mix."""
+    return bt.bench_target("edge", tmp_path_factory.mktemp("edge"), with_library=False)
+
+
+def test_missing_tools_name_the_debian_packages(monkeypatch):
+    monkeypatch.setenv("PATH", "")
+    with pytest.raises(target.ToolchainNotFound,
+                       match="apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi"):
+        target.find_toolchain()
+    with pytest.raises(qemu.QemuNotFound, match="apt-get install qemu-system-arm"):
+        qemu.find_qemu()
+
+
+def test_firmware_builds_warning_free_for_both_boards(tools, tmp_path):
+    # -Wall -Wextra -Werror are part of every build: a warning is a BuildError
+    assert {"-Wall", "-Wextra", "-Werror"} <= set(target.compile_flags())
+    assert set(target.CPU_FLAGS) <= set(target.compile_flags())
+    main = tmp_path / "main.c"
+    main.write_text('#include "hal.h"\nint main(void)\n{\n    hal_init();\n'
+                    '    hal_debug_print("hello\\n");\n    return 3;\n}\n')
+    for hal in ("hal_qemu.c", "hal_stm32f4_discovery.c"):
+        elf = target.build_elf([FIRMWARE / hal, main], [], tmp_path / f"{hal}.elf")
+        sizes = target.section_sizes(elf)
+        assert 0 < sizes.flash < target.FLASH_BUDGET_BYTES and sizes.ram < target.SRAM_BYTES
+    # and a warning does fail the build
+    bad = tmp_path / "bad.c"
+    bad.write_text("int f(int x)\n{\n    int unused;\n    return x;\n}\n")
+    with pytest.raises(target.BuildError, match="unused"):
+        target.build_elf([bad], [], tmp_path / "bad.elf", runtime=False)
+
+
+def test_semihosting_output_and_exit_code(tools, tmp_path):
+    main = tmp_path / "main.c"
+    main.write_text('#include "hal.h"\nint main(void)\n{\n    hal_init();\n'
+                    '    hal_debug_print("hello from the M4F\\n");\n    return 3;\n}\n')
+    elf = target.build_elf([FIRMWARE / "hal_qemu.c", main], [], tmp_path / "hello.elf")
+    run = qemu.run_semihosted(elf, timeout_s=30)
+    assert "hello from the M4F" in run.output
+    assert run.exit_code == 3  # SYS_EXIT_EXTENDED carries main's status
+
+
+def test_instruction_counter_is_exact_on_a_known_loop(edge_result):
+    check = edge_result["counter_check"]
+    # n iterations of subs+bne are 2n instructions: with -icount shift=0 every one adds
+    # exactly 1 ns and TIM2 counts ns, so the differences are exact integers, no tolerance
+    assert check["exact"]
+    assert check["instructions_per_iteration"] == [2.0] * (len(check["loops"]) - 1)
+    # the same constant overhead (call, two counter reads) for every n
+    assert all(c - 2 * n == check["offset"] for n, c in check["loops"])
+    assert 0 < check["empty_count"] < check["offset"]
+
+
+def test_target_u0_bit_identical_to_host_float32_kernel(edge_result):
+    # Same generated C, same IEEE-754 single-precision operations in the same order on
+    # both (x86-64 SSE and FPv4-SP round every operation to float32; no x87 excess
+    # precision), and -ffp-contract=off on both, so no FMA changes a rounding: the
+    # tolerance is zero.  (Measured: bit-identical on all 125 steps, edge and corner.)
+    assert edge_result["u0"]["bit_identical"]
+    assert edge_result["u0"]["max_abs_diff_target_host_A"] == 0.0
+    assert edge_result["iterations"]["equal"] and edge_result["status_equal"]
+    # and the float32 kernel solves the QPs: within the compare spec's 2e-4 A of u0*
+    assert edge_result["u0"]["max_abs_diff_target_reference_A"] < 2e-4
+
+
+def test_corner_u0_bit_identical_and_capped_solves_counted(tools, tmp_path):
+    result = bt.bench_target("corner", tmp_path, with_library=False, with_mix=False)
+    assert result["u0"]["bit_identical"]  # zero tolerance, as for the edge above
+    assert result["iterations"]["equal"]
+    ips, it = result["instructions_per_solve"], result["iterations"]
+    # a solve at the iteration cap costs the most instructions of the sequence
+    capped = [c for c, s in zip(ips["all"], it["target"]) if s == result["kernel"]["max_iter"]]
+    assert len(capped) == it["capped_solves"]
+    if capped:
+        assert max(capped) == ips["max"]
+
+
+def test_instruction_figures_and_estimates(edge_result):
+    ips = edge_result["instructions_per_solve"]
+    assert len(ips["all"]) == 125
+    assert ips["cold"] == ips["all"][0] and ips["warm_max"] == max(ips["all"][1:])
+    # the cold solve starts from a zero dual: it needs the most iterations here
+    assert ips["cold"] >= ips["warm_median"]
+    est = ips["estimates"]["cold"]
+    assert est["cycles_low"] == pytest.approx(ips["cold"] * cycles.CPI_RANGE[0])
+    assert est["ms_high"] == pytest.approx(1e3 * ips["cold"] * cycles.CPI_RANGE[1] / 168e6)
+    sizes = edge_result["sizes"]
+    assert sizes["firmware"]["flash"] == (sizes["firmware"]["text"] + sizes["firmware"]["data"])
+    assert sizes["firmware"]["ram"] == sizes["firmware"]["data"] + sizes["firmware"]["bss"]
+    assert 0 < sizes["kernel_object"]["flash"] < sizes["firmware"]["flash"]
+
+
+def test_exported_library_builds_for_the_target_and_is_sized(tools, tmp_path):
+    lib = bt.library_sizes("edge", tmp_path / "lib", "-O2")  # -Werror build of export_c
+    assert "cubex_controller.c" in lib["files"]
+    fw, bare = lib["firmware"], lib["runtime_only"]
+    assert fw["flash"] > bare["flash"] and fw["ram"] > bare["ram"]
+    assert lib["controller"]["flash"] == fw["flash"] - bare["flash"]
+    assert fw["flash"] < target.FLASH_BUDGET_BYTES and fw["ram"] < target.SRAM_BYTES
+
+
+def test_traced_mix_matches_the_counter(edge_result):
+    mix = edge_result["instruction_mix"]
+    # two independent counts of the same solves: QEMU's block log of the kernel's code vs
+    # the TIM2 interval (which also holds main's call sequence); measured 1.0004 on the
+    # edge, 1.0011 on the corner (the log also lists block entries that the icount budget
+    # check aborts), so 1e-3 on the edge
+    assert mix["trace_vs_counter"] == pytest.approx(1.0, abs=1e-3)
+    assert mix["classes"]["vfp_simple"] > 0 and mix["classes"]["branch_taken"] > 0
+    assert 1.0 <= mix["cpi_best"] < mix["cpi_worst"]
+
+
+def test_mix_parser_on_a_known_loop(tools, tmp_path):
+    src = tmp_path / "loop.c"
+    src.write_text(
+        '#include "hal.h"\n'
+        "__attribute__((noinline)) void known(unsigned n, float *acc)\n{\n"
+        "    __asm__ volatile(\"vldr s0, [%1]\\n1:\\n\\tvmla.f32 s0, s0, s0\\n\\tsubs %0, %0, #1"
+        "\\n\\tbne 1b\\n\\tvstr s0, [%1]\"\n"
+        "                     : \"+r\"(n) : \"r\"(acc) : \"s0\", \"cc\", \"memory\");\n"
+        "}\nint main(void)\n{\n    float a = 0.0f;\n    known(100u, &a);\n    return 0;\n}\n")
+    elf = target.build_elf([FIRMWARE / "hal_qemu.c", src], [], tmp_path / "loop.elf")
+    log = tmp_path / "trace.log"
+    ranges = target.text_ranges(elf.with_suffix(".map"), "loop")
+    run = qemu.run_semihosted(elf, timeout_s=30, extra_args=cycles.trace_args(log, ranges))
+    assert run.exit_code == 0
+    mix = cycles.mix_from_trace(log)
+    # main + known: 100 loop bodies (vmla, subs, bne) are exact; main adds a few of each
+    assert mix["vfp_mac"] == 100
+    assert mix["branch_taken"] >= 99 and mix["branch_not_taken"] >= 1
+    assert 100 <= mix["alu"] < 120 and mix["vfp_load"] == 1 and mix["vfp_store"] >= 1
+
+
+def test_serial_echo_over_a_pty(tools, tmp_path):
+    import termios
+
+    src = tmp_path / "echo.c"
+    src.write_text(
+        '#include "hal.h"\nint main(void)\n{\n    uint8_t b[16];\n    hal_init();\n'
+        '    hal_debug_print("echo ready\\n");\n    for (;;) {\n'
+        "        size_t n = hal_serial_read(b, sizeof b);\n"
+        "        for (size_t i = 0; i < n; ++i) {\n"
+        "            if (b[i] == '\\n') {\n                return 0;\n            }\n"
+        "            b[i] = (uint8_t)(b[i] + 1u);\n        }\n"
+        "        hal_serial_write(b, n);\n    }\n}\n")
+    elf = target.build_elf([FIRMWARE / "hal_qemu.c", src], [], tmp_path / "echo.elf")
+    pty, proc = qemu.start_with_serial_pty(elf)
+    try:
+        fd = os.open(pty, os.O_RDWR | os.O_NOCTTY)
+        attrs = termios.tcgetattr(fd)
+        attrs[3] &= ~(termios.ICANON | termios.ECHO)  # raw bytes, no line editing
+        attrs[1] &= ~termios.OPOST
+        termios.tcsetattr(fd, termios.TCSANOW, attrs)
+        deadline = time.monotonic() + 10
+        while "echo ready" not in proc.log_path.read_text() and time.monotonic() < deadline:
+            time.sleep(0.02)  # bytes sent before the USART is enabled are dropped
+        os.write(fd, b"HAL")
+        got = b""
+        while len(got) < 3 and time.monotonic() < deadline:
+            got += os.read(fd, 16)
+        assert got == b"IBM"  # every byte + 1: read and written by the firmware
+        os.write(fd, b"\n")
+        assert proc.wait(timeout=10) == 0
+        os.close(fd)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def test_fused_multiply_add_build_still_solves(tools, tmp_path):
+    # -ffp-contract=fast: GCC fuses into VFMA.F32, one rounding fewer per a*b+c, so
+    # target and host no longer agree bit for bit (measured on the corner: 3e-5 A, and
+    # different iteration counts); the kernel must still meet the compare spec's u0
+    # accuracy target against the reference u0* (2e-4 A)
+    result = bt.bench_target("edge", tmp_path, fp_contract="fast", with_library=False,
+                             with_mix=False)
+    assert "-ffp-contract=fast" in result["build"]["compiler_flags"]
+    assert result["u0"]["max_abs_diff_target_reference_A"] < 2e-4
+
+
+def test_benchmark_output_parser_rejects_incomplete_runs():
+    text = "CUBEX-BENCH 1\nUNIT instructions\nCAL EMPTY 5\nSTEP 0 0 3 100 0x3f800000\n"
+    with pytest.raises(qemu.QemuError, match="incomplete"):
+        qemu.parse_bench_output(text, nu=1, steps=1)  # no END
+    out = qemu.parse_bench_output(text + "END 1\n", nu=1, steps=1)
+    assert out.counts == [100] and out.u0_bits == [(0x3F800000,)]
+    with pytest.raises(qemu.QemuError, match="malformed"):
+        qemu.parse_bench_output(text.replace("STEP 0", "STEP 1") + "END 1\n", nu=1, steps=1)
+
+
+def test_cycle_model_checks_its_input():
+    e = cycles.estimate(168e6 * 0.016)  # exactly one period's cycles at CPI 1
+    assert e.period_fraction[0] == pytest.approx(1.0) and e.fits == "maybe"
+    with pytest.raises(ParameterError, match="CPI range"):
+        cycles.estimate(10, (1.6, 1.0))
+    with pytest.raises(ParameterError, match="classes"):
+        cycles.cpi_from_mix({"teleport": 3})
+    best, worst = cycles.cpi_from_mix({"alu": 2, "vfp_div": 2}, taken_branch_flash_miss=False)
+    assert best == worst == pytest.approx((2 * 1 + 2 * 14) / 4)
+
+
+def test_bad_system_and_tolerance_are_rejected(tmp_path):
+    with pytest.raises(ParameterError, match="system"):
+        bt.bench_target("diagonal", tmp_path)
+    with pytest.raises(ParameterError, match="tol"):
+        bt.bench_target("edge", tmp_path, tol=-1.0)
+
+
+def test_bench_data_header_is_exact_float32():
+    states = np.array([[0.1, -2.5e-3]])
+    text = target.bench_header(states, nu=1)
+    for v in states[0]:
+        assert f"{float(np.float32(v)).hex()}f" in text  # the float32 value, exactly
+    with pytest.raises(target.BuildError, match="finite"):
+        target.bench_header(np.array([[np.nan, 0.0]]), nu=1)
+    assert Path(FIRMWARE / "bench_main.c").is_file()
