@@ -24,6 +24,44 @@ settings.register_profile("cubex-slow", max_examples=2000, **_COMMON)
 PROPERTY_PROFILE = os.environ.get("CUBEX_HYPOTHESIS_PROFILE", "cubex-default")
 
 
+# ------------------------------------------------ external tools of the firmware tests
+def require_tools(*finders) -> None:
+    """Run each ``find_*`` (it raises with the install hint when its tool is missing).
+
+    A missing tool skips the test on a developer's machine and FAILS it when the
+    environment variable CI is set: a CI machine must run the firmware tests
+    (``.ci/run`` installs the tools).
+    """
+    from cubex_pin.errors import CompilerNotFound, SolverNotFound
+
+    for find in finders:
+        try:
+            find()
+        except (SolverNotFound, CompilerNotFound) as exc:
+            if os.environ.get("CI"):
+                pytest.fail(f"CI must have the firmware tools: {exc}")
+            pytest.skip(str(exc))
+
+
+@pytest.fixture(scope="session")
+def host_cc() -> str:
+    """The host C compiler (skip, or fail under CI, without one)."""
+    from cubex_pin.mpc.compiled import find_compiler
+
+    require_tools(find_compiler)
+    return find_compiler()
+
+
+@pytest.fixture(scope="session")
+def firmware_tools() -> None:
+    """arm-none-eabi-gcc, qemu-system-arm and a host C compiler (skip, or fail under CI)."""
+    from cubex_pin.embedded.qemu import find_qemu
+    from cubex_pin.embedded.target import find_toolchain
+    from cubex_pin.mpc.compiled import find_compiler
+
+    require_tools(find_toolchain, find_qemu, find_compiler)
+
+
 @pytest.fixture(scope="session")
 def params() -> CubeParams:
     return CubeParams()

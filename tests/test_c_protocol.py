@@ -11,9 +11,7 @@ comparisons are exact: the protocol is integers and bytes.
 from __future__ import annotations
 
 import dataclasses
-import os
 import random
-import shutil
 import subprocess
 from pathlib import Path
 
@@ -62,13 +60,8 @@ int proto_rx_feed(proto_rx *rx, uint8_t byte, proto_msg *msg);
 
 
 @pytest.fixture(scope="module")
-def lib(tmp_path_factory):
-    cc = shutil.which("cc") or shutil.which("gcc")
-    if cc is None:
-        hint = "no host C compiler (cc): install it with `apt-get install gcc`"
-        if os.environ.get("CI"):
-            pytest.fail(hint)
-        pytest.skip(hint)
+def lib(host_cc, tmp_path_factory):
+    cc = host_cc
     so = tmp_path_factory.mktemp("proto") / "libproto.so"
     # -Werror -pedantic: the firmware builds with -Wall -Wextra -Werror for the M4 too
     subprocess.run([cc, "-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-Werror",

@@ -8,14 +8,11 @@ fail with the install hint (a CI machine must run them).
 from __future__ import annotations
 
 import json
-import os
-import shutil
 
 import numpy as np
 import pytest
 
 from cubex_pin.embedded import pil
-from cubex_pin.errors import SolverNotFound
 from cubex_pin.hardware import protocol as P
 
 #: keys pil.json promises (the report of cubex_pin.embedded.pil.summarize)
@@ -27,24 +24,8 @@ KEYS = ("system", "outcome", "success", "fell", "fall_time_s", "steps_run", "cur
 REPLAY_TOL_A = 1e-3 + 1e-12
 
 
-def _tools() -> None:
-    from cubex_pin.embedded.qemu import find_qemu
-    from cubex_pin.embedded.target import find_toolchain
-
-    try:
-        find_toolchain()
-        find_qemu()
-        if shutil.which("cc") is None and shutil.which("gcc") is None:
-            raise SolverNotFound("no host C compiler: install it with `apt-get install gcc`")
-    except SolverNotFound as exc:
-        if os.environ.get("CI"):
-            pytest.fail(f"PIL toolchain missing on CI: {exc}")
-        pytest.skip(str(exc))
-
-
 @pytest.fixture(scope="module")
-def corner_run(tmp_path_factory):
-    _tools()
+def corner_run(firmware_tools, tmp_path_factory):
     out = tmp_path_factory.mktemp("pil_corner")
     record = pil.run_pil("corner", 2.0, out, workdir=out / "build", progress=False)
     return record, out
@@ -212,8 +193,7 @@ def test_samples_carry_the_raw_sensors_in_protocol_layout():
 
 
 @pytest.mark.slow
-def test_ten_second_corner_pil_run_balances(tmp_path):
-    _tools()
+def test_ten_second_corner_pil_run_balances(firmware_tools, tmp_path):
     record = pil.run_pil("corner", 10.0, tmp_path, progress=False)
     assert record["success"] and record["steps_run"] == 625
     assert record["u0_difference"]["replay"]["max_abs_A"] <= REPLAY_TOL_A

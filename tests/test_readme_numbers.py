@@ -172,7 +172,7 @@ def test_readme_cog_linearized_figures(row):
     import numpy as np
 
     from cubex_pin.cog.convergence import loop_model, rest_current, spectrum
-    from cubex_pin.cog.study import GRAVITY_ERROR_DEG, OFFSETS_M
+    from cubex_pin.cog.study import OFFSETS_M, gravity_error_rad
 
     system, name, gains, tau, _conv, rest = row
     p = CubeParams()
@@ -193,9 +193,8 @@ def test_readme_cog_linearized_figures(row):
         assert rho(float(high) - half_unit) < 1.0 < rho(float(high) + half_unit)
     assert tau == f"{-0.016 / math.log(rho()):.3f}"
     if rest != "—":
-        error = np.zeros(3 if system == "corner" else 1)
-        error[1 if system == "corner" else 0] = math.radians(GRAVITY_ERROR_DEG)
-        u = np.linalg.norm(rest_current(name, p, system, offset, gravity_bias_rad=error))
+        u = np.linalg.norm(rest_current(name, p, system, offset,
+                                        gravity_bias_rad=gravity_error_rad(system)))
         printed = rest.split(" A")[0]
         assert printed == ("0" if u < 1e-9 else f"{u:.2f}")
 
@@ -292,18 +291,6 @@ def _toolchain_is_the_readmes() -> bool:
                                       text=True).stdout.splitlines()[0]
 
 
-def _target_available() -> None:
-    import os
-    import shutil
-
-    missing = [t for t in ("arm-none-eabi-gcc", "qemu-system-arm") if shutil.which(t) is None]
-    if missing:
-        hint = "apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm"
-        if os.environ.get("CI"):
-            pytest.fail(f"{missing} missing: {hint}")
-        pytest.skip(f"{missing} missing: {hint}")
-
-
 def _n(value: float) -> str:
     return f"{value:,.0f}"
 
@@ -314,10 +301,9 @@ def _e(value: float) -> str:
 
 
 @pytest.mark.parametrize("system", ["corner", "edge"])
-def test_readme_target_table(system, tmp_path):
+def test_readme_target_table(system, firmware_tools, tmp_path):
     from cubex_pin.commands.bench_target import bench_target
 
-    _target_available()
     r = bench_target(system, tmp_path, with_mix=system == "corner")
     col = 0 if system == "corner" else 1
     table = {}
@@ -366,10 +352,9 @@ def test_readme_target_table(system, tmp_path):
 
 
 @pytest.mark.slow
-def test_readme_pil_run(tmp_path):
+def test_readme_pil_run(firmware_tools, tmp_path):
     from cubex_pin.embedded.pil import run_pil
 
-    _target_available()
     r = run_pil("corner", 10.0, tmp_path, progress=False)
     flat = " ".join(README.split())
     assert r["outcome"] == "balanced" and r["steps_run"] == 625

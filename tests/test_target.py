@@ -21,19 +21,9 @@ from cubex_pin.errors import ParameterError
 FIRMWARE = target.FIRMWARE_DIR
 
 
-def _require(finder):
-    try:
-        return finder()
-    except (target.ToolchainNotFound, qemu.QemuNotFound) as exc:  # the message has the hint
-        if os.environ.get("CI"):
-            pytest.fail(f"CI must have the firmware tools: {exc}")
-        pytest.skip(str(exc))
-
-
 @pytest.fixture(scope="module")
-def tools():
-    _require(target.find_toolchain)
-    _require(qemu.find_qemu)
+def tools(firmware_tools):
+    """The toolchain and QEMU (tests/conftest.py: skip, or fail under CI)."""
 
 
 @pytest.fixture(scope="module")

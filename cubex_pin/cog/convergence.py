@@ -37,7 +37,7 @@ with the nonlinear plant.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -254,9 +254,9 @@ class GainRange:
     scanned: list[tuple[float, float]]
 
 
-def _rho(name, params, system, offset, gain, wheel_states, r_true, Ts) -> float:
-    loop = loop_model(name, params, system, offset, gain=gain, wheel_states=wheel_states)
-    return spectrum(loop, r_true, Ts).rho
+def _rho(base: LoopModel, finder: CogFinder, r_true: np.ndarray, Ts: float) -> float:
+    """rho of ``base`` with another finder (the plant and LQR are built once per scan)."""
+    return spectrum(replace(base, finder=finder), r_true, Ts).rho
 
 
 def stable_range(name: str, params: CubeParams, system: str, offset_m, *,
@@ -272,12 +272,15 @@ def stable_range(name: str, params: CubeParams, system: str, offset_m, *,
     nominal = discrete_model(params, system, wheel_states=wheel_states)
     r_true = np.asarray(params.replace(cog_offset=tuple(offset_m)).com, dtype=float)
     Ts = float(nominal.Ts)
-    cls = make_finder(name, params, nominal).__class__
-    top = min(cls.max_gain, 10.0)
+    base = loop_model(name, params, system, offset_m, wheel_states=wheel_states)
+
+    def rho(gain: float) -> float:
+        return _rho(base, make_finder(name, params, nominal, gain), r_true, Ts)
+
+    top = min(type(base.finder).max_gain, 10.0)
     if gains is None:
         gains = np.logspace(-4, math.log10(top), 6 * int(math.ceil(math.log10(top) + 4)) + 1)
-    scanned = [(float(g), _rho(name, params, system, offset_m, g, wheel_states, r_true, Ts))
-               for g in gains]
+    scanned = [(float(g), rho(float(g))) for g in gains]
     stable = [g for g, rho in scanned if rho < 1.0]
     if not stable:
         return GainRange(name, None, None, None, None, None, scanned)
@@ -287,7 +290,7 @@ def stable_range(name: str, params: CubeParams, system: str, offset_m, *,
     def edge(inside: float, outside: float) -> float:
         for _ in range(bisections):
             mid = math.sqrt(inside * outside)
-            if _rho(name, params, system, offset_m, mid, wheel_states, r_true, Ts) < 1.0:
+            if rho(mid) < 1.0:
                 inside = mid
             else:
                 outside = mid

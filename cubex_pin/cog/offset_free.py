@@ -18,9 +18,10 @@ The controller regulates to the angles of x_s.  Why it is offset-free by
 design: at ANY steady state of the closed loop (x, u constant, zero rates),
 r = (I - A) x - B u.  With the zero-order hold, I - A = -Γ A_c and B = Γ B_c
 (Γ = ∫_0^Ts e^{A_c s} ds), so (I - A) x = -Γ [0; G Δ] lies in the range of B
-(B_c's lower block is invertible), B B⁺ r = r, and x_s = x - (I - A)^-1 B u.
-Then u = -K (x - x_s) = -K (I - A)^-1 B u, so u = 0 unless
-I + K (I - A)^-1 B is singular (:func:`offset_free_gain_check`).  This holds
+(B_c's lower block is invertible), B B⁺ r = r, and x_s = x - (I - A)^+ B u (up to the
+corner's heading, which gravity does not act on and the LQR regulates).
+Then u = -K (x - x_s) = -K (I - A)^+ B u, so u = 0 unless
+I + K (I - A)^+ B is singular (:func:`offset_free_gain_check`).  This holds
 for the nonlinear plant too, whatever the offset, the mass or k_t errors:
 the loop can only come to rest where the motors apply no torque.  The
 thesis' finders need the model ((7.14)) or leave a constant current
@@ -101,7 +102,7 @@ class OffsetFreeFinder(CogFinder):
 
 
 def offset_free_gain_check(K: np.ndarray, finder: OffsetFreeFinder) -> float:
-    """Smallest singular value of I + K (I - A)^-1 B: > 0 makes every steady state current-free."""
+    """Smallest singular value of I + K (I - A)^+ B: > 0 makes every steady state current-free."""
     M = np.eye(finder.nu) + K @ finder.target
     return float(np.linalg.svd(M, compute_uv=False).min())
 

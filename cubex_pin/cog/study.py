@@ -38,6 +38,13 @@ GRAVITY_ERROR_DEG = 0.5
 DURATION_S = 40.0
 
 
+def gravity_error_rad(system: str) -> np.ndarray:
+    """The study's gravity-vector error: :data:`GRAVITY_ERROR_DEG` on theta (corner) or beta."""
+    error = np.zeros(3 if system == "corner" else 1)
+    error[1 if system == "corner" else 0] = math.radians(GRAVITY_ERROR_DEG)
+    return error
+
+
 def finders_for(system: str) -> list[str]:
     """The finders defined for a system."""
     return [name for name in FINDERS[1:] if system in finder_class(name).systems]
@@ -61,18 +68,29 @@ class SimCheck:
         return None if self.expect_converged is None else self.converged == self.expect_converged
 
 
-def simulate_finder(system: str, name: str, gain: float | None, params: CubeParams, *,
-                    duration_s: float = DURATION_S, gravity_error_rad=None,
-                    expect: bool | None = None) -> SimCheck:
-    """The nonlinear loop with the offset, from rest at the nominal equilibrium."""
+def finder_run(system: str, name: str, gain: float | None, params: CubeParams, *,
+               duration_s: float = DURATION_S, gravity_error_rad=None):
+    """The nonlinear loop with the offset, from rest at the nominal equilibrium (a result)."""
     config = SimulationConfig(system, duration_s=duration_s, cog_offset_m=OFFSETS_M[system],
                               cog_finder=name, cog_gain=gain,
                               cog_gravity_error_rad=gravity_error_rad)
-    result = Simulator(config, params).run()
+    return Simulator(config, params).run()
+
+
+def check_of(result, expect: bool | None = None) -> SimCheck:
+    """What a finder run shows, against what the linearized loop expects."""
     cog = result.cog
-    return SimCheck(name, cog["gain"], expect, cog["converged"], result.fell,
+    return SimCheck(cog["finder"], cog["gain"], expect, cog["converged"], result.fell,
                     cog["converged_time_s"], cog["max_abs_wheel_speed_rad_s"],
                     cog["mean_abs_current_last_10s_A"])
+
+
+def simulate_finder(system: str, name: str, gain: float | None, params: CubeParams, *,
+                    duration_s: float = DURATION_S, gravity_error_rad=None,
+                    expect: bool | None = None) -> SimCheck:
+    """:func:`finder_run`, summarized as a :class:`SimCheck`."""
+    return check_of(finder_run(system, name, gain, params, duration_s=duration_s,
+                               gravity_error_rad=gravity_error_rad), expect)
 
 
 def _progress(message: str) -> None:
@@ -81,8 +99,13 @@ def _progress(message: str) -> None:
 
 def run_study(system: str, params: CubeParams | None = None, *,
               duration_s: float = DURATION_S,
-              progress: Callable[[str], None] = _progress) -> dict[str, Any]:
-    """Ranges, simulated checks, the comparison at default gains and (7.14) vs (7.16)."""
+              progress: Callable[[str], None] = _progress,
+              default_runs: dict | None = None) -> dict[str, Any]:
+    """Ranges, simulated checks, the comparison at default gains and (7.14) vs (7.16).
+
+    ``default_runs``, if given, receives each finder's run at its default gain
+    (a :class:`~cubex_pin.sim.SimulationResult`, e.g. for Figure 9.12).
+    """
     params = CubeParams() if params is None else params
     offset = OFFSETS_M[system]
     Ts = 0.016
@@ -111,8 +134,10 @@ def run_study(system: str, params: CubeParams | None = None, *,
         for gain, expect in gains:
             progress(f"{system}: simulating {name} at gain "
                      f"{cls.default_gain if gain is None else gain:.4g} for {duration_s:g} s")
-            check = simulate_finder(system, name, gain, params, duration_s=duration_s,
-                                    expect=expect)
+            result = finder_run(system, name, gain, params, duration_s=duration_s)
+            if gain is None and default_runs is not None:
+                default_runs[name] = result
+            check = check_of(result, expect)
             entry["checks"].append({**check.__dict__, "agrees": check.agrees,
                                     "default": gain is None})
         out["finders"][name] = entry
@@ -123,10 +148,7 @@ def run_study(system: str, params: CubeParams | None = None, *,
 def _gravity_error_study(system: str, params: CubeParams, duration_s: float,
                          progress: Callable[[str], None]) -> dict[str, Any]:
     """(7.14) vs (7.16) when the finder's gravity vector is off by GRAVITY_ERROR_DEG."""
-    offset = OFFSETS_M[system]
-    n = 3 if system == "corner" else 1
-    error = np.zeros(n)
-    error[1 if system == "corner" else 0] = math.radians(GRAVITY_ERROR_DEG)
+    offset, error = OFFSETS_M[system], gravity_error_rad(system)
     out: dict[str, Any] = {"gravity_error_deg": GRAVITY_ERROR_DEG}
     for name in ("orthogonal", "orthogonal-7.16"):
         u = rest_current(name, params, system, offset, gravity_bias_rad=error)

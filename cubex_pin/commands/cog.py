@@ -38,8 +38,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..cog.plots import convergence_plot, figure_9_12
-    from ..cog.study import OFFSETS_M, run_study
-    from ..sim import SimulationConfig, Simulator
+    from ..cog.study import run_study
 
     with inputs_checked():
         if not (math.isfinite(args.duration) and 2.0 <= args.duration <= 600.0):
@@ -48,12 +47,10 @@ def run(args: argparse.Namespace) -> int:
         params = load_params(args.params)
         out = validate.output_dir(args.out, "cog", COG_FILES)
     with out:
-        study = run_study(args.system, params, duration_s=args.duration)
-        finder = "orthogonal"
-        config = SimulationConfig(args.system, duration_s=args.duration,
-                                  cog_offset_m=OFFSETS_M[args.system], cog_finder=finder)
-        result = Simulator(config, params).run()
-        study["figure_9_12"] = {"finder": finder, **result.cog}
+        runs: dict = {}
+        study = run_study(args.system, params, duration_s=args.duration, default_runs=runs)
+        result = runs["orthogonal"]  # Figure 9.12: the orthogonal approach, default gain
+        study["figure_9_12"] = dict(result.cog)
         out.clear_stale()
         (out.path / "cog.json").write_text(
             json.dumps(jsonable(study), indent=2, allow_nan=False) + "\n", encoding="utf-8")

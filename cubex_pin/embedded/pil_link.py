@@ -14,14 +14,13 @@ from __future__ import annotations
 import os
 import re
 import select
-import shutil
 import subprocess
 import time
 import tty
 from collections.abc import Callable
 from pathlib import Path
 
-from ..errors import CompilerNotFound, CubexError
+from ..errors import CubexError
 from ..hardware import protocol as P
 
 _STEP_RE = re.compile(rb"PIL seq=(\d+) count=(\d+) status=(-?\d+) solver=(-?\d+) "
@@ -35,12 +34,10 @@ class PilTimeout(CubexError, TimeoutError):
 
 def build_host_library(controller_dir: Path, workdir: Path) -> Path:
     """``pil_main.c -DPIL_HOST_LIBRARY``, proto.c and the export as a host shared library."""
+    from ..mpc.compiled import find_compiler  # CompilerNotFound names the install
     from .target import FIRMWARE_DIR
 
-    cc = shutil.which("cc") or shutil.which("gcc")
-    if cc is None:
-        raise CompilerNotFound("no host C compiler (cc) for the PIL host reference: install "
-                               "it with `apt-get install gcc`")
+    cc = find_compiler()
     lib = workdir / "libpil_host.so"
     cmd = [cc, "-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-shared", "-fPIC",
            "-DPIL_HOST_LIBRARY", f"-I{FIRMWARE_DIR}", f"-I{controller_dir}", "-o", str(lib),

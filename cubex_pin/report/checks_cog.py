@@ -16,7 +16,7 @@ import numpy as np
 from ..cog.convergence import loop_model, rest_current, spectrum
 from ..cog.finders import FinderModel, Orthogonal716Finder, OrthogonalFinder, body_down
 from ..cog.offset_free import OffsetFreeFinder, offset_free_gain_check
-from ..cog.study import GRAVITY_ERROR_DEG, OFFSETS_M, finders_for
+from ..cog.study import GRAVITY_ERROR_DEG, OFFSETS_M, finders_for, gravity_error_rad
 from .context import ReportContext
 from .model import Check, Section, Table
 
@@ -92,9 +92,7 @@ def cog_sections(ctx: ReportContext) -> list[Section]:
     for system in ("corner", "edge"):
         offset = OFFSETS_M[system]
         r_true = np.asarray(params.replace(cog_offset=offset).com, dtype=float)
-        n = 3 if system == "corner" else 1
-        error = np.zeros(n)
-        error[1 if system == "corner" else 0] = math.radians(GRAVITY_ERROR_DEG)
+        error = gravity_error_rad(system)
         for name in finders_for(system):
             loop = loop_model(name, params, system, offset)
             sp = spectrum(loop, r_true, 0.016)
