@@ -46,7 +46,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="run on this dask.distributed scheduler (tcp://host:8786) "
                              "instead of local processes (pip install \"cubex_pin[sweep]\")")
     parser.add_argument("--params", metavar="FILE",
-                        help="TOML parameter file: the nominal cube (default: thesis values)")
+                        help="TOML parameter file: the nominal cube, which the controllers "
+                             "are designed on (default: thesis values)")
+    parser.add_argument("--plant-params", metavar="FILE",
+                        help="TOML parameter file: the true cube the runs simulate, when it "
+                             "is not --params (e.g. a drawn cube, --params what `cubex "
+                             "identify` made of it); the spec's changes apply to it")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     parser.set_defaults(func=run)
 
@@ -83,7 +88,16 @@ def run(args: argparse.Namespace) -> int:
     with inputs_checked():
         spec = load_spec(args.spec)
         params = load_params_and_warn(args.params)
-        check_settings(make_context(spec, params), spec)
+        plant = None if args.plant_params is None else load_params_and_warn(args.plant_params)
+        if plant is not None and spec.system == "free":
+            raise ParameterError(f"--plant-params {args.plant_params}: applies to the "
+                                 "balancing systems ('corner', 'edge'), not to a jump sweep "
+                                 "(system 'free')")
+        if plant is not None and spec.controller_params == "plant":
+            raise ParameterError(f"--plant-params {args.plant_params} with controller_params "
+                                 "= 'plant' would ignore --params: expected "
+                                 "controller_params = 'nominal' (design on --params)")
+        check_settings(make_context(spec, params, plant), spec)
         workers = None if args.workers is None else check_workers(args.workers)
         if args.workers is not None and args.dask is not None:
             raise ParameterError("--workers applies to local processes: with --dask "
@@ -99,13 +113,14 @@ def run(args: argparse.Namespace) -> int:
                      f"{workers or os.cpu_count()} local worker process(es)"),
                   file=sys.stderr)
             result = run_sweep(spec, params, workers=workers, dask=client,
-                               progress=ProgressBar())
+                               progress=ProgressBar(), plant=plant)
             note = out.clear_stale()
             timing = {"runner": result.runner, "workers": result.workers,
                       "wall_time_s": result.wall_time_s,
                       "run_wall_time_s_total": sum(r.get("wall_time_s") or 0.0
                                                    for r in result.rows)}
-            written = write_outputs(out.path, spec, result.rows, timing)
+            written = write_outputs(out.path, spec, result.rows, timing,
+                                    {"params": args.params, "plant_params": args.plant_params})
             if not args.no_plots:
                 written += [p.name for p in plot_all(spec, result.rows, out.path)]
     finally:

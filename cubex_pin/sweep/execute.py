@@ -6,13 +6,18 @@
 :class:`~cubex_pin.errors.IntegrationError`, an unstable step) and the error
 message, so no run is ever dropped from the table.
 
-The plant of a run is the nominal :class:`~cubex_pin.params.CubeParams` with
-the run's parameter changes and mass-centre offset.  The controller is
+The plant of a run is the nominal :class:`~cubex_pin.params.CubeParams` (or the
+true cube of ``cubex sweep --plant-params``) with the run's parameter changes and
+mass-centre offset.  The controller is
 designed on the nominal parameters (``controller_params = "nominal"``: a
-robustness study, the controller does not know the drawn cube), or on the
-run's plant parameters (``"plant"``, or the setting ``design_on_plant``, which
-also gives it the true offset).  Initial tilts are measured from the equilibrium
-of the controller's model, as ``cubex simulate --initial-tilt-deg`` does.
+robustness study, the controller does not know the drawn cube; with
+``--plant-params``, the ``--params`` file is the design and the other the truth:
+a design on identified parameters is run on the cube they were identified from),
+or on the run's plant parameters (``"plant"``, or the setting ``design_on_plant``,
+which also gives it the true offset).  Initial tilts are measured from the
+equilibrium of the controller's model, as ``cubex simulate --initial-tilt-deg``
+does, or with ``tilt_from = "plant"`` from the plant's true equilibrium, so that
+two designs compared on one plant start from the same states.
 
 A controller on the nominal cube driving a changed plant is handed to the
 :class:`~cubex_pin.sim.Simulator` ready-made, and the Simulator is told the
@@ -56,6 +61,11 @@ class Context:
     controller_params : {"nominal", "plant"}
     params : dict
         The nominal CubeParams as plain values (:meth:`CubeParams.to_dict`).
+    plant : dict or None
+        The true cube's CubeParams as plain values when it is not the nominal one
+        (``cubex sweep --plant-params``).
+    tilt_from : {"controller", "plant"}
+        The equilibrium initial tilts are measured from.
     """
 
     system: str
@@ -64,6 +74,18 @@ class Context:
     duration_s: float
     controller_params: str
     params: dict[str, Any]
+    plant: dict[str, Any] | None = None
+    tilt_from: str = "controller"
+
+
+def _cube(values: dict[str, Any]) -> CubeParams:
+    return CubeParams(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+
+
+def cubes(context: Context) -> tuple[CubeParams, CubeParams]:
+    """(nominal, true cube before the run's changes) of a sweep's context."""
+    nominal = _cube(context.params)
+    return nominal, nominal if context.plant is None else _cube(context.plant)
 
 
 def build(context: Context, run: Run):
@@ -79,18 +101,22 @@ def build(context: Context, run: Run):
     from ..linearize import discrete_model, equilibrium
     from ..sim import SimulationConfig
 
-    nominal = CubeParams(**{k: tuple(v) if isinstance(v, list) else v
-                            for k, v in context.params.items()})
+    nominal, truth = cubes(context)
     settings = run.settings
     param_changes = {k: v for k, v in settings.items() if k in PARAM_FIELDS}
-    plant = nominal.replace(**param_changes) if param_changes else nominal
+    plant = truth.replace(**param_changes) if param_changes else truth
     # design_on_plant: the Simulator designs on the plant (with its offset) itself
     on_plant = context.controller_params == "plant" or bool(settings.get("design_on_plant"))
     design = plant if on_plant else nominal
     E0 = equilibrium(design, "corner") if context.system == "corner" else None
     changes, _ = config_changes(settings, context.system, E0)
+    if context.tilt_from == "plant" and "initial_tilt_deg" in settings:
+        changes["initial_angles_rad"] = _tilt_from_plant(
+            plant if "cog_offset_mm" not in settings else plant.replace(
+                cog_offset=tuple(x * 1e-3 for x in settings["cog_offset_mm"])),
+            design, context.system, settings)
     controller: Any = context.controller
-    if param_changes and not on_plant:
+    if (param_changes or context.plant is not None) and not on_plant:
         # the controller keeps the nominal cube while the plant is the changed one; the
         # Simulator designs on the parameters it is given, so it gets a ready controller
         model = discrete_model(nominal, context.system,
@@ -100,6 +126,25 @@ def build(context: Context, run: Run):
                               solver=context.solver if isinstance(controller, str) else None,
                               duration_s=context.duration_s, **changes)
     return config, plant, design
+
+
+def _tilt_from_plant(plant: CubeParams, design: CubeParams, system: str,
+                     settings: dict[str, Any]) -> tuple[float, ...]:
+    """The initial deviation from the design's equilibrium that tilts the PLANT's
+    equilibrium by ``initial_tilt_deg`` (towards ``initial_azimuth_deg``), rad."""
+    import math
+
+    from ..kinematics import wrap_angle
+    from ..linearize import equilibrium
+    from ..sim import corner_tilt_deviation
+
+    tilt = math.radians(settings["initial_tilt_deg"])
+    E_plant, E_design = equilibrium(plant, system), equilibrium(design, system)
+    if system == "edge":
+        return (float(E_plant[0] - E_design[0] + tilt),)
+    target = E_plant + corner_tilt_deviation(
+        E_plant, tilt, math.radians(settings.get("initial_azimuth_deg", 0.0)))
+    return tuple(float(x) for x in wrap_angle(target - E_design))
 
 
 def check_settings(context: Context, spec) -> None:

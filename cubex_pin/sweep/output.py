@@ -87,19 +87,25 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def write_outputs(out: Path, spec: SweepSpec, rows: list[dict[str, Any]],
-                  timing: dict[str, Any]) -> list[str]:
+                  timing: dict[str, Any], cubes: dict[str, str | None] | None = None
+                  ) -> list[str]:
     """Write sweep.csv, sweep.json and timing.csv into ``out``; the names written.
 
     Parameters
     ----------
     timing : dict
         How the sweep ran (runner, workers, wall time), for sweep.json.
+    cubes : dict, optional
+        The parameter files the sweep read (``params``, ``plant_params``; None for the
+        thesis values or the same cube), for sweep.json.
     """
     (out / "sweep.csv").write_text(table_csv(spec, rows), encoding="utf-8")
     names = columns(spec, rows)
     table = [{name: row.get(name) for name in names} for row in rows]
     record = {"spec": spec.echo(), "summary": summarize(rows), "columns": names,
               "rows": table, "timing": timing}
+    if cubes is not None:
+        record["cubes"] = cubes
     (out / "sweep.json").write_text(json.dumps(jsonable(record), indent=1, allow_nan=False)
                                     + "\n", encoding="utf-8")
     with (out / "timing.csv").open("w", newline="", encoding="utf-8") as handle:

@@ -66,12 +66,15 @@ class SweepRun:
     wall_time_s: float
 
 
-def make_context(spec: SweepSpec, params: CubeParams | None = None) -> Context:
-    """What every run of ``spec`` shares, with the nominal ``params``."""
+def make_context(spec: SweepSpec, params: CubeParams | None = None,
+                 plant: CubeParams | None = None) -> Context:
+    """What every run of ``spec`` shares, with the nominal ``params`` and, when it is
+    another cube, the true ``plant``."""
     params = CubeParams() if params is None else params
     return Context(system=spec.system, controller=spec.controller, solver=spec.solver,
                    duration_s=spec.duration_s, controller_params=spec.controller_params,
-                   params=params.to_dict())
+                   params=params.to_dict(), plant=None if plant is None else plant.to_dict(),
+                   tilt_from=spec.tilt_from)
 
 
 def check_workers(value: object) -> int:
@@ -83,7 +86,8 @@ def check_workers(value: object) -> int:
 
 
 def run_sweep(spec: SweepSpec, params: CubeParams | None = None, *, workers: int | None = None,
-              dask: Any = None, progress: Progress | None = None) -> SweepRun:
+              dask: Any = None, progress: Progress | None = None,
+              plant: CubeParams | None = None) -> SweepRun:
     """Run every run of ``spec``; the rows sorted by run index.
 
     Parameters
@@ -98,6 +102,10 @@ def run_sweep(spec: SweepSpec, params: CubeParams | None = None, *, workers: int
         runs go to that cluster instead.
     progress : callable, optional
         ``progress(done, total, failed)`` after each run.
+    plant : CubeParams, optional
+        The true cube, when it is not ``params`` (``cubex sweep --plant-params``): the
+        runs' plants start from it (Monte-Carlo draws around it), the controllers are
+        designed on ``params``.
 
     Raises
     ------
@@ -106,10 +114,10 @@ def run_sweep(spec: SweepSpec, params: CubeParams | None = None, *, workers: int
     SolverNotFound
         For ``dask`` without the dask.distributed package.
     """
-    context = make_context(spec, params)
+    context = make_context(spec, params, plant)
     check_settings(context, spec)
-    return run_tasks(execute, context, expand(spec, params), workers=workers, dask=dask,
-                     progress=progress)
+    return run_tasks(execute, context, expand(spec, params if plant is None else plant),
+                     workers=workers, dask=dask, progress=progress)
 
 
 def run_tasks(task: Task, context: Any, runs: list[Run], *, workers: int | None = None,

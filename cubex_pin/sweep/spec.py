@@ -17,6 +17,9 @@ The format (every key is checked; an unknown key is an error)::
     controller_params = "nominal"  # the controller is designed on the nominal
                                  # parameters ("nominal", default) or on each run's
                                  # plant parameters ("plant")
+    tilt_from = "controller"     # initial tilts from the controller model's equilibrium
+                                 # ("controller", default) or from the plant's true one
+                                 # ("plant": every design starts from the same states)
 
     [base]                       # settings shared by every run (one value each)
     cog_finder = "orthogonal"
@@ -63,6 +66,8 @@ MODES: tuple[str, ...] = ("grid", "monte-carlo")
 #: free cube (:mod:`cubex_pin.jump.study`)
 SWEEP_SYSTEMS: tuple[str, ...] = (*SYSTEMS, "free")
 CONTROLLER_PARAMS: tuple[str, ...] = ("nominal", "plant")
+#: what an initial tilt is measured from: the controller model's equilibrium or the plant's
+TILT_FROM: tuple[str, ...] = ("controller", "plant")
 #: the longest run of a sweep (s): 600 s is 37 500 control periods
 MAX_DURATION_S = 600.0
 #: the outcomes a histogram may show (numeric row columns)
@@ -75,7 +80,7 @@ METRICS: tuple[str, ...] = ("catch_z_deg", "max_pivot_slip_mm", "peak_specific_f
 MAX_RELATIVE = 0.3
 
 _SWEEP_KEYS = ("name", "description", "system", "controller", "solver", "duration_s", "mode",
-               "samples", "seed", "metric", "controller_params")
+               "samples", "seed", "metric", "controller_params", "tilt_from")
 _TABLES = ("sweep", "base", "grid", "uncertainty")
 
 
@@ -113,6 +118,7 @@ class SweepSpec:
     seed: int = 0
     metric: str = "max_tilt_deg"
     controller_params: str = "nominal"
+    tilt_from: str = "controller"
     base: dict[str, Any] = field(default_factory=dict)
     grid: dict[str, tuple[Any, ...]] = field(default_factory=dict)
     uncertainty: dict[str, Draw] = field(default_factory=dict)
@@ -235,6 +241,10 @@ def _sweep_table(table: dict[str, Any] | None) -> dict[str, Any]:
     need("metric", table.get("metric") in METRICS, f"one of {METRICS}")
     need("controller_params", table.get("controller_params") in CONTROLLER_PARAMS,
          f"one of {CONTROLLER_PARAMS}")
+    need("tilt_from", table.get("tilt_from") in TILT_FROM, f"one of {TILT_FROM}")
+    if table.get("tilt_from") == "plant" and table["system"] == "free":
+        raise SpecError("[sweep] tilt_from = 'plant' applies to the balancing systems "
+                        "('corner', 'edge'): a jump starts lying on the floor")
     if out.get("mode", "grid") == "grid":
         for key in ("samples", "seed"):
             if key in table:
