@@ -47,7 +47,7 @@ from ..params import FIELD_NAMES, CubeParams
 from .balance import BalanceFit, fit_corner, fit_edge, rest_statics
 from .consistency import consistency_findings
 from .data import ExperimentLog, load_experiment_log
-from .fit import estimate_entry, not_identifiable, pooled
+from .fit import FitResult, estimate_entry, not_identifiable, pooled
 from .regressors import identifiable_parameters, truth_base_parameters
 from .wheel import WheelFit, fit_wheel, wheel_summary
 
@@ -230,7 +230,11 @@ def _wheels(logs: list[ExperimentLog], nominal: CubeParams, k_t: float, out: Ide
         c0, s0, _ = pooled(v, vs)
         c1, s1, _ = pooled(w, ws)
         V = nominal.V_bat
-        speed, speed_se = c0 / c1, math.hypot(s0 / c1, c0 * s1 / c1 ** 2)
+        # the speed V_bat/k_w is the ratio of the line's intercept and slope, whose errors
+        # are strongly correlated (the limited periods lie far from omega = 0): its SE comes
+        # from each wheel's covariance (delta method), and the wheels are pooled after
+        speeds = [_ratio(f.result, "V_over_R", "kw_over_R") for f in emf]
+        speed, speed_se, _ = pooled([s[0] for s in speeds], [s[1] for s in speeds])
         method_emf = ("the measured current in the periods the back-EMF limit (4.62) capped "
                       "the 4 A request, i = V_bat/R - (k_w/R) omega, with the wheel fit")
         limited = sum(f.limited_periods for f in emf)
@@ -251,6 +255,13 @@ def _wheels(logs: list[ExperimentLog], nominal: CubeParams, k_t: float, out: Ide
                 "the measured current fell short of the 4 A request): the safety layer's "
                 "550 rad/s latch stops the wheels first on this cube", "spin-coast")
     return {"alpha": alpha, "beta": beta}
+
+
+def _ratio(result: FitResult, top: str, bottom: str) -> tuple[float, float]:
+    """(value, SE) of x[top]/x[bottom] of one fit, their covariance included."""
+    i, j = result.names.index(top), result.names.index(bottom)
+    value, cov = result.derive(lambda x: np.array([x[i] / x[j]]))
+    return float(value[0]), float(math.sqrt(max(cov[0, 0], 0.0)))
 
 
 # ---------------------------------------------------------------- edge
