@@ -251,21 +251,6 @@ def complex_residuals(spectra: Spectra, G: np.ndarray) -> np.ndarray:
     return np.concatenate([(E.real / scale).ravel(), (E.imag / scale).ravel()])
 
 
-def static_residuals(spectra: Spectra, c: np.ndarray, k_t: float,
-                     axes: slice = slice(None)) -> np.ndarray:
-    """Per-period statics c × ḡ_B + k_t ū_eff = 0, their mean over the P periods divided
-    by the mean's standard error (the spread over the periods / sqrt P)."""
-    g = spectra.gravity_body
-    torque = np.cross(np.broadcast_to(c, g.shape), g)
-    u = np.zeros_like(torque)
-    u[:, :spectra.u_mean.shape[1]] = spectra.u_mean
-    if spectra.u_mean.shape[1] == 1:  # the edge: the one motor acts about X_B
-        u = np.column_stack([spectra.u_mean[:, 0], np.zeros(len(g)), np.zeros(len(g))])
-    total = (torque + k_t * u)[:, axes]
-    se = total.std(axis=0, ddof=1) / math.sqrt(spectra.P)
-    return total.mean(axis=0) / np.maximum(se, 1e-12 * np.abs(total).max() + 1e-300)
-
-
 def measured_frf(spectra: Spectra) -> np.ndarray:
     """The nonparametric response at the excited bins, per input's bins: Ȳ_i / Ū_j for the
     input j that bin excites (closed loop: biased by the noise only), shape (nk, ny)."""
@@ -278,4 +263,4 @@ def measured_frf(spectra: Spectra) -> np.ndarray:
 
 __all__ = ["MIN_PERIODS", "NOISE_HALF_WIDTH", "Spectra", "complex_residuals", "edge_matrices",
            "measured_frf", "measured_window", "noise_variance", "periodic_spectra",
-           "plant_matrices", "static_residuals", "zoh", "zoh_response"]
+           "plant_matrices", "zoh", "zoh_response"]

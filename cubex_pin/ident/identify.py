@@ -354,18 +354,16 @@ def _rest_direction(logs: list[ExperimentLog], b_over_kt: float, k_t: float,
     def residuals(x):
         c = length * direction(x)
         r = []
-        for st in statics:
-            torque = np.cross(np.broadcast_to(c, st.gravity_body.shape), st.gravity_body)
-            total = torque + k_t * st.u_mean
-            se = total.std(axis=0, ddof=1) / math.sqrt(st.P)
-            r.append(total.mean(axis=0) / np.maximum(se, 1e-300))
+        for st in statics:  # each log's mean torque, whitened by its samples' noise
+            r.append(st.residuals(c, k_t))
         return np.concatenate(r)
 
     result = weighted_fit(residuals, E0[1:], ("theta", "psi"), what="corner-rest statics")
     for j, name in enumerate(("theta_balance_corner", "psi_balance_corner")):
         out.parameters[name] = estimate_entry(
             float(result.x[j]), float(result.se[j]), result.t95, "rad", "corner-rest",
-            "rest windows' statics c x g + k_t u = 0 (the direction of c; |c| nominal)",
+            "the rest phase's statics c x g + k_t u = 0 (the direction of c; |c| nominal; "
+            "their noise from the samples' batch means)",
             result.residual_summary())
     out.fits.append({"experiment": "corner-rest", "converged": True, "nfev": result.nfev,
                      "residuals": result.residual_summary()})
