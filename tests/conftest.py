@@ -1,6 +1,8 @@
 """Shared fixtures: parameters and seeded states; the hypothesis settings profiles."""
 
 import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -89,3 +91,18 @@ def problem(model):
 def reference(problem):
     """The exact active-set solution (quadprog on the condensed QP)."""
     return get_solver("reference", problem)
+
+
+# ------------------------------------------------ the default report
+@pytest.fixture(scope="session")
+def default_verify(tmp_path_factory):
+    """``cubex verify --out DIR`` with every default, in a fresh process as a user runs it,
+    once per session: the golden comparison (tests/test_golden.py) and the report's schema
+    checks (tests/test_cli_verify.py) read the same report instead of computing it twice.
+
+    Returns (exit status, DIR, stderr).
+    """
+    out = tmp_path_factory.mktemp("verify-default") / "verify"
+    done = subprocess.run([sys.executable, "-m", "cubex_pin", "verify", "--out", str(out)],
+                          capture_output=True, text=True, timeout=600)
+    return done.returncode, out, done.stderr

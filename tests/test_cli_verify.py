@@ -16,9 +16,9 @@ def run_cli(*args):
 
 
 @pytest.fixture(scope="module")
-def default_report(tmp_path_factory):
-    out = tmp_path_factory.mktemp("verify")
-    status = main(["verify", "--out", str(out), "--states", "60"])
+def default_report(default_verify):
+    """The default ``cubex verify`` of the session (conftest: the golden test reads it too)."""
+    status, out, _ = default_verify
     return status, out
 
 

@@ -23,8 +23,11 @@ def _golden(part: str) -> dict:
     return json.loads(golden.golden_path(part).read_text())
 
 
-def test_verify_unchanged(tmp_path):
-    assert golden.differences(_golden("verify"), golden.run_verify(tmp_path), "verify") == []
+def test_verify_unchanged(default_verify):
+    status, out, stderr = default_verify  # golden.run_verify's command, run once (conftest)
+    assert status == 0, stderr
+    new = golden.extract_verify(json.loads((out / "report.json").read_text()))
+    assert golden.differences(_golden("verify"), new, "verify") == []
 
 
 def test_simulate_unchanged(tmp_path):
