@@ -154,6 +154,92 @@ def redesign_lines(s: dict) -> list[str]:
     return out
 
 
+def redesign_sweep_lines() -> list[str]:
+    """The swept redesign's table (docs/identify_redesign/redesign_sweep.md, written by
+    ``python -m cubex_pin.ident.redesign_sweep``) and its command."""
+    md = (ROOT / "docs" / "identify_redesign" / "redesign_sweep.md").read_text()
+    start = md.index("| system | controller | design |")
+    out = [md.splitlines()[2]]  # the "Command: `...`" line
+    for line in md[start:].splitlines():
+        if not line.startswith("|"):
+            break
+        out.append(line)
+    return out
+
+
+def buys_sentence() -> str:
+    """The swept redesign's reading: the leans, the settling, the one cube the nominal edge
+    design loses, the cases whose region grows, the clamp in every fall."""
+    from cubex_pin.ident.redesign import offset_mm
+
+    rec = json.loads((ROOT / "docs" / "identify_redesign" / "redesign_sweep.json").read_text())
+    summary, groups = rec["summary"], rec["groups"]
+    nominal = [summary[k]["nominal"] for k in summary]
+    identified = [summary[k]["identified"] for k in summary]
+    assert all(d["recovered"] == d["settled"] for d in identified)  # "every recovered run"
+    lost = sorted({g["case"] for g in groups.values() if g["design"] == "nominal"
+                   and g["result"]["roa_deg"] is None})
+    assert len(lost) == 1, lost  # the sentence names one cube
+    case = lost[0]
+    kept = {groups[k]["result"]["roa_deg"] for k in groups
+            if k.startswith(f"{case}/") and groups[k]["design"] == "identified"
+            and groups[k]["result"]["roa_deg"] is not None
+            and groups[f"{k.rsplit('/', 1)[0]}/nominal"]["result"]["roa_deg"] is None}
+    assert len(kept) == 1
+    systems = sorted({groups[k]["system"] for k in groups if k.startswith(f"{case}/")
+                      and groups[k]["result"]["roa_deg"] is None})
+    offset = next(offset_mm(r["plant"]) for r in study()["rows"] if r["index"] == int(case))
+    larger = {sys_: sorted({c for k, per in summary.items() if k.startswith(sys_ + "/")
+                            for c in per["identified_region_larger"]}) for sys_ in ("corner",
+                                                                                   "edge")}
+    smaller = [c for per in summary.values() for c in per["identified_region_smaller"]]
+    fell = [r for g in groups.values() for r in g["rows"] if r["fell"]]
+    clamp = min(r["max_abs_current_A"] for r in fell)
+
+    def cases(names):
+        return " and ".join(names)
+
+    return (f"Designed on the nominal cube the controllers hold the drawn cubes "
+            f"{min(d['median_lean_deg'] for d in nominal):.1f}-"
+            f"{max(d['median_lean_deg'] for d in nominal):.1f}° (median) off their balance "
+            f"point (up to {max(d['max_lean_deg'] for d in nominal):.1f}°), on a steady "
+            "current that spins the wheels up; designed on the identified cube they hold them "
+            f"within {max(d['max_lean_deg'] for d in identified):.2f}°, and every recovered "
+            f"run also settles. On one cube (case {case}, offset {offset:.2f} mm) the nominal "
+            f"{' and '.join(systems)} design recovers from no tilt of the grid at all, the "
+            f"identified one from {min(kept):g}°. Where it does not help: the region of "
+            f"attraction. It is the current limit's, not the model's: every one of the "
+            f"{len(fell)} runs that fell met the {clamp:g} A clamp, so the region is the same "
+            "in most cases, a little larger with the identified design in a few (cases "
+            f"{cases(larger['corner'])} on the corner, {cases(larger['edge'])} on the edge) "
+            + ("and never smaller." if not smaller else f"and smaller in {cases(smaller)}."))
+
+
+def test_the_swept_redesign_reading_is_the_studys():
+    assert buys_sentence() in section()
+
+
+def test_the_swept_redesign_constants_are_the_codes():
+    from cubex_pin.ident.redesign_sweep import DURATION_S, RECOVERED_TILT_DEG
+
+    text = section()
+    assert f"{DURATION_S:g} s per run, the LQR and the MPC" in text
+    assert f"within the safety layer's {RECOVERED_TILT_DEG:g}° arming gate" in text
+
+
+def test_the_swept_redesign_table_is_the_studys():
+    """The README's table of the regions and leans is the published study's, and the study
+    ran on the cases of the published coverage study (tests/test_redesign_sweep.py checks
+    that it is complete)."""
+    text = section()
+    lines = redesign_sweep_lines()
+    assert lines[0].startswith("Command: `python -m cubex_pin.ident.redesign_sweep --cases "
+                               "docs/identify_coverage/cases ")
+    assert lines[0][len("Command: "):] in text
+    for line in lines[1:]:
+        assert line in text, line
+
+
 def test_the_coverage_sentence_is_the_studys():
     assert coverage_sentence(study()) in section()
 
@@ -170,6 +256,12 @@ def test_the_limits_are_the_definitions():
 
 def test_the_spread_sentence_is_the_studys():
     assert spread_sentence(study()) in section()
+
+
+def test_the_conservative_back_emf_line_is_the_studys():
+    per = study()["summary"]["per_parameter"]
+    assert (f"V_bat/R and k_w/R (RMS of z {per['V_bat/R']['rms_z']:.2f} and "
+            f"{per['k_w/R']['rms_z']:.2f}) remain conservative") in section()
 
 
 def test_the_table_of_case_0_is_the_studys():

@@ -43,11 +43,13 @@ def test_region_is_the_largest_tilt_every_direction_recovers():
     t = rs.TILTS_DEG["edge"]
     rows = [_row(t[0], False, final=0.2), _row(-t[0], False, balanced=True, final=0.4),
             _row(t[1], False, final=0.3), _row(-t[1], True),
-            _row(t[2], False)]  # recovered, but beyond a tilt that did not
+            _row(t[2], False),  # recovered, but beyond a tilt that did not
+            _row(-t[2], False, final=rs.RECOVERED_TILT_DEG + 0.1)]  # still falling at the end
     g = rs.summarize_group(rows, "edge")
     assert g["roa_deg"] == t[0]
-    assert (g["runs"], g["recovered"], g["settled"], g["failed"]) == (5, 4, 1, 0)
+    assert (g["runs"], g["recovered"], g["settled"], g["failed"]) == (6, 4, 1, 0)
     assert g["lean_deg"] == pytest.approx(0.25)  # the median of 0.1, 0.2, 0.3, 0.4
+    assert rs.RECOVERED_TILT_DEG == 3.0  # the arming gate (hardware/safety.py)
     # a failed run is never a recovered one, and breaks the region at its tilt
     g = rs.summarize_group([_row(t[0], False, status="failed")], "edge")
     assert (g["roa_deg"], g["recovered"], g["failed"], g["lean_deg"]) == (None, 0, 1, None)

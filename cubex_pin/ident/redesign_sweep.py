@@ -20,9 +20,12 @@ processes, instead of one pool per sweep.
 
 Per case, system, controller and design (:func:`summarize_group`):
 
-* ``recovered``: the runs that did not fall, of ``runs``;
+* ``recovered``: the runs that did not fall and ended upright, within
+  :data:`RECOVERED_TILT_DEG` of the vertical (the safety layer's arming gate), of ``runs``
+  (a run still falling slowly when the run ends has not reached the floor, and has not
+  recovered either);
 * ``roa_deg``: the largest grid tilt from which every run with this tilt or less recovered,
-  in every direction (None when the smallest did not);
+  in every direction (None when the smallest did not: counted as 0 in the medians);
 * ``settled``: the runs the simulator calls balanced (did not fall, settled within
   0.5 deg of the controller's setpoint, held still);
 * ``lean_deg``: the median over the recovered runs of the true mass centre's tilt from the
@@ -61,6 +64,24 @@ TILTS_DEG = {"edge": (2.0, 2.25, 2.5, 2.625, 2.75, 2.875, 3.0),
              "corner": (2.0, 2.25, 2.5, 2.625, 2.75, 2.875, 3.0)}
 #: the directions (deg): both signs on the edge (its one angle), eight on the corner
 DIRECTIONS_DEG = {"edge": (-1.0, 1.0), "corner": tuple(float(a) for a in range(0, 360, 45))}
+
+
+def _arming_tilt_deg() -> float:
+    from ..hardware.safety import SafetyLimits
+
+    return float(SafetyLimits().arm_tilt_deg)
+
+
+#: a run that ends within this tilt of the vertical (deg) has recovered: the safety layer's
+#: arming gate, the tilt from which it would let a balancing run start
+RECOVERED_TILT_DEG = _arming_tilt_deg()
+
+
+#: what the record keeps of each run's row (the sweep's full row has every setting and
+#: outcome; these are the ones the figures are made of, and what a rerun is compared on)
+ROW_KEYS = ("index", "initial_tilt_deg", "initial_azimuth_deg", "status", "error", "fell",
+            "fall_time_s", "max_tilt_deg", "final_tilt_deg", "settling_time_s", "balanced",
+            "max_abs_current_A")
 
 
 def spec_text(system: str, controller: str) -> str:
@@ -165,14 +186,18 @@ def build_runs(cases: list[Path], specs: dict[tuple[str, str], Path]
     return {"contexts": contexts, "key_of": key_of}, runs, groups
 
 
+def _recovered(row: dict[str, Any]) -> bool:
+    return not row["fell"] and abs(row["final_tilt_deg"]) <= RECOVERED_TILT_DEG
+
+
 def summarize_group(rows: list[dict[str, Any]], system: str) -> dict[str, Any]:
     """One group's figures (module docstring) from its rows."""
     ok = [r for r in rows if r["status"] == "ok"]
-    recovered = [r for r in ok if not r["fell"]]
+    recovered = [r for r in ok if _recovered(r)]
     roa = None
     for tilt in TILTS_DEG[system]:
         at = [r for r in rows if abs(abs(r["initial_tilt_deg"]) - tilt) < 1e-9]
-        if at and all(r["status"] == "ok" and not r["fell"] for r in at):
+        if at and all(r["status"] == "ok" and _recovered(r) for r in at):
             roa = tilt
         else:
             break
@@ -192,7 +217,7 @@ def summarize(groups: dict[str, dict[str, Any]]) -> dict[str, Any]:
             for design in DESIGNS:
                 g = [v["result"] for v in groups.values() if v["system"] == system
                      and v["controller"] == controller and v["design"] == design]
-                roas = [x["roa_deg"] for x in g if x["roa_deg"] is not None]
+                roas = [0.0 if x["roa_deg"] is None else x["roa_deg"] for x in g]
                 leans = [x["lean_deg"] for x in g if x["lean_deg"] is not None]
                 per[design] = {
                     "cases": len(g), "runs": sum(x["runs"] for x in g),
@@ -227,6 +252,12 @@ def markdown(summary: dict[str, Any], groups: dict[str, dict[str, Any]], command
              "balance point, on the true state; the controller designed on the nominal or "
              "on the identified cube (`cubex sweep --spec specs/SYSTEM-CONTROLLER.toml "
              "--params cases/NN/DESIGN.toml --plant-params cases/NN/plant.toml`).", "",
+             f"Recovered: did not fall and ended within {RECOVERED_TILT_DEG:g}° of the vertical "
+             "(the safety layer's arming gate); settled: the simulator's verdict balanced "
+             "(within 0.5° of the controller's setpoint, held still); region: the largest tilt "
+             "from which every direction recovered (0 when the smallest did not); lean: the "
+             "true mass centre's tilt from the vertical at the end, median over the recovered "
+             "runs.", "",
              "| system | controller | design | recovered | settled | failed | median region "
              "(deg) | cases without a region | median lean (deg) | largest lean (deg) |",
              "|---|---|---|---|---|---|---|---|---|---|"]
@@ -279,7 +310,7 @@ def figure(groups: dict[str, dict[str, Any]], path: Path) -> Path:
         axes[1, j].set_xlabel("drawn cube", fontsize=8)
     axes[0, 0].set_ylabel("region: every direction\nrecovers up to (deg)", fontsize=8)
     axes[1, 0].set_ylabel("lean at the end (deg)", fontsize=8)
-    axes[0, -1].legend(fontsize=7)
+    axes[0, -1].legend(fontsize=7, loc="lower right")
     fig.suptitle("Designed on the nominal cube (red) or on what cubex identify found "
                  "(blue), on the drawn cube itself", fontsize=10)
     fig.tight_layout()
@@ -301,8 +332,9 @@ def study(cases: Path, out: Path, workers: int, progress=None) -> dict[str, Any]
     for row in result.rows:
         by_group.setdefault(row.get("group") or context["key_of"][row["index"]], []).append(row)
     for key, info in groups.items():
-        info["result"] = summarize_group(by_group.get(key, []), info["system"])
-        info["rows"] = by_group.get(key, [])
+        info["rows"] = [{k: row.get(k) for k in ROW_KEYS if k in row}
+                        for row in by_group.get(key, [])]
+        info["result"] = summarize_group(info["rows"], info["system"])
     return {"summary": summarize(groups), "groups": groups,
             "runs": len(runs), "wall_time_s": result.wall_time_s, "workers": result.workers}
 
@@ -327,20 +359,30 @@ def main(argv: list[str] | None = None) -> int:
     except CubexError as exc:
         print(f"redesign sweep: error: {exc}", file=sys.stderr)
         return 2
-    command = (f"python -m cubex_pin.ident.redesign_sweep --cases {args.cases} --workers "
-               f"{args.workers} --out {args.out}")
-    record["command"] = command
-    (out / "redesign_sweep.json").write_text(json.dumps(record, indent=1, default=float) + "\n")
-    text = markdown(record["summary"], record["groups"], command)
-    (out / "redesign_sweep.md").write_text(text)
-    figure(record["groups"], out / "redesign_sweep.png")
-    print(text)
+    record["command"] = (f"python -m cubex_pin.ident.redesign_sweep --cases {args.cases} "
+                         f"--workers {args.workers} --out {args.out}")
+    print(write(record, out))
     return 0
 
 
-__all__ = ["CONTROLLERS", "DESIGNS", "DIRECTIONS_DEG", "DURATION_S", "SYSTEMS", "TILTS_DEG",
+def write(record: dict[str, Any], out: Path) -> str:
+    """OUT/redesign_sweep.json, .md and .png of a study's record (its summaries computed
+    again from its rows, so a changed definition needs no rerun); the markdown."""
+    for info in record["groups"].values():
+        info["rows"] = [{k: row.get(k) for k in ROW_KEYS if k in row} for row in info["rows"]]
+        info["result"] = summarize_group(info["rows"], info["system"])
+    record["summary"] = summarize(record["groups"])
+    (out / "redesign_sweep.json").write_text(json.dumps(record, default=float) + "\n")
+    text = markdown(record["summary"], record["groups"], record["command"])
+    (out / "redesign_sweep.md").write_text(text)
+    figure(record["groups"], out / "redesign_sweep.png")
+    return text
+
+
+__all__ = ["CONTROLLERS", "DESIGNS", "DIRECTIONS_DEG", "DURATION_S", "RECOVERED_TILT_DEG",
+           "ROW_KEYS", "SYSTEMS", "TILTS_DEG",
            "build_runs", "case_dirs", "figure", "markdown", "spec_text", "study",
-           "summarize", "summarize_group", "write_specs"]
+           "summarize", "summarize_group", "write", "write_specs"]
 
 
 if __name__ == "__main__":  # pragma: no cover
