@@ -17,8 +17,8 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_the_readme_counts_the_default_run():
     """"about N tests": within 5 % of what the default run collects (about 15 s)."""
     text = " ".join((ROOT / "README.md").read_text(encoding="utf-8").split())
-    quoted = int(re.search(r"then runs the tests \(about ([\d,]+) tests", text)
-                 .group(1).replace(",", ""))
+    quoted = int(re.search(r"then runs the tests in two worker processes \(pytest-xdist's "
+                           r"`-n 2`; about ([\d,]+) tests", text).group(1).replace(",", ""))
     proc = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q",
                            "-p", "no:cacheprovider"], cwd=ROOT, capture_output=True, text=True)
     found = re.search(r"(\d+)/\d+ tests collected", proc.stdout)
