@@ -63,6 +63,26 @@ def test_tilt_from_plant_tilts_the_true_mass_centre(system, tilt):
             assert abs(abs(got) - abs(tilt)) > 0.05
 
 
+@pytest.mark.parametrize("system", ["corner", "edge"])
+def test_tilt_from_plant_with_an_offset_setting_and_design_on_plant(system):
+    """The setting's offset moves the plant the Simulator builds, and under design_on_plant
+    the model too: the start is still ``tilt`` from that plant's balance point."""
+    grid = {"initial_tilt_deg": [1.5]}
+    if system == "corner":
+        grid["initial_azimuth_deg"] = [200.0]
+    for extra in ({}, {"design_on_plant": True}):
+        data = {"sweep": {"name": "t", "system": system, "duration_s": 0.4,
+                          "tilt_from": "plant"}, "grid": grid,
+                "base": {"cog_offset_mm": [0.0, 1.5, -1.0], **extra}}
+        spec = parse_spec(data)
+        (run,) = expand(spec, PLANT)
+        config, plant, design = build(make_context(spec, CubeParams(), PLANT), run)
+        sim = Simulator(config, plant, nominal=design)
+        assert sim.plant_params.cog_offset == pytest.approx((0.0, 1.5e-3, -1.0e-3))
+        assert _true_tilt_deg(sim, config.initial_angles_rad, system) == pytest.approx(
+            1.5, abs=1e-9)
+
+
 def test_tilt_from_plant_is_the_old_tilt_when_plant_and_design_agree():
     """On the nominal cube both references are the same equilibrium: the same start to
     1e-12 rad (the same rotation, composed differently)."""

@@ -111,10 +111,13 @@ def build(context: Context, run: Run):
     E0 = equilibrium(design, "corner") if context.system == "corner" else None
     changes, _ = config_changes(settings, context.system, E0)
     if context.tilt_from == "plant" and "initial_tilt_deg" in settings:
-        changes["initial_angles_rad"] = _tilt_from_plant(
-            plant if "cog_offset_mm" not in settings else plant.replace(
-                cog_offset=tuple(x * 1e-3 for x in settings["cog_offset_mm"])),
-            design, context.system, settings)
+        # the plant as the Simulator builds it (with the setting's offset), and the model the
+        # controller is designed on (the plant with that offset under design_on_plant)
+        true = plant if "cog_offset_mm" not in settings else plant.replace(
+            cog_offset=tuple(x * 1e-3 for x in settings["cog_offset_mm"]))
+        model_of = true if settings.get("design_on_plant") else design
+        changes["initial_angles_rad"] = _tilt_from_plant(true, model_of, context.system,
+                                                         settings)
     controller: Any = context.controller
     if (param_changes or context.plant is not None) and not on_plant:
         # the controller keeps the nominal cube while the plant is the changed one; the
