@@ -133,8 +133,6 @@ from __future__ import annotations
 
 import inspect
 import os
-import subprocess
-import tempfile
 from dataclasses import dataclass
 from functools import cache
 from importlib import resources
@@ -142,9 +140,9 @@ from pathlib import Path
 from string import Template
 from typing import Any
 
-from ..errors import ParameterError, SolverError
+from ..errors import ParameterError
 from ..mpc.codegen import generate_c_source
-from ..mpc.compiled import compile_source, find_compiler
+from ..mpc.compiled import compile_source, find_compiler, run_probe
 from ..mpc.dual_gradient import FastDualGradient
 from .cdata import (DEFAULT_ESTIMATOR, DEFAULT_U0_ACCEPT_A, ExportData, default_solver_options,
                     gather)
@@ -352,20 +350,7 @@ def sizes(files: dict[str, str]) -> dict[str, int]:
     SolverError
         If the probe does not compile (its message carries the compiler's).
     """
-    cc = find_compiler()
-    with tempfile.TemporaryDirectory(prefix="cubex_export_") as tmp:
-        folder = Path(tmp)
-        for name, text in files.items():
-            if name.endswith(".h"):
-                (folder / name).write_text(text)
-        (folder / "probe.c").write_text(_PROBE)
-        exe = folder / "probe"
-        cmd = [cc, "-std=c99", "-I", str(folder), "-o", str(exe), str(folder / "probe.c")]
-        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-        if proc.returncode != 0:
-            raise SolverError(f"the exported headers do not compile ({' '.join(cmd)}):\n"
-                              f"{proc.stderr.strip()}")
-        out = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout
+    out = run_probe(files, _PROBE, "the exported headers do not compile")
     keys = ("cubex_controller", "cubex_estimator", "cubex_safety", "cubex_step_info",
             "cubex_sample")
     return dict(zip(keys, (int(v) for v in out.split()), strict=True))

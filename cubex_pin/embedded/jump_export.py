@@ -22,7 +22,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from importlib import resources
-from pathlib import Path
 from string import Template
 
 import numpy as np
@@ -200,25 +199,7 @@ int main(void) { printf("%lu\n", (unsigned long)sizeof(cubex_jump)); return 0; }
 
 def sizeof_jump(files: dict[str, str]) -> int:
     """sizeof(cubex_jump) from a host build of a probe against the headers of ``files``."""
-    import subprocess
-    import tempfile
+    from ..mpc.compiled import run_probe
 
-    from ..errors import SolverError
-    from ..mpc.compiled import find_compiler
-
-    cc = find_compiler()
-    with tempfile.TemporaryDirectory(prefix="cubex_jump_") as tmp:
-        folder = Path(tmp)
-        for name, text in files.items():
-            if name.endswith(".h"):
-                (folder / name).write_text(text)
-        (folder / "probe.c").write_text(_JUMP_PROBE)
-        cmd = [cc, "-std=c99", "-I", str(folder), "-o", str(folder / "probe"),
-               str(folder / "probe.c")]
-        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-        if proc.returncode != 0:
-            raise SolverError(f"cubex_jump.h does not compile ({' '.join(cmd)}):\n"
-                              f"{proc.stderr.strip()}")
-        out = subprocess.run([str(folder / "probe")], capture_output=True, text=True,
-                             check=True).stdout
+    out = run_probe(files, _JUMP_PROBE, "cubex_jump.h does not compile")
     return int(out)

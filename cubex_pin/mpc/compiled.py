@@ -102,6 +102,42 @@ def compile_source(source: str, *, compiler: str | None = None,
     return lib
 
 
+def run_probe(headers: dict[str, str], probe: str, failure: str) -> str:
+    """Build a C99 program against ``headers`` on the host and run it; its stdout.
+
+    Parameters
+    ----------
+    headers : dict
+        File name -> text; the ``.h`` files are written beside the probe.
+    probe : str
+        The program's source (``main`` prints what is measured, e.g. sizeof values).
+    failure : str
+        What the error says when the probe does not build (``"cubex_jump.h does not
+        compile"``); the command and the compiler's message follow.
+
+    Raises
+    ------
+    CompilerNotFound
+        If no compiler is found.
+    SolverError
+        If the probe does not compile (its message carries the compiler's).
+    """
+    cc = find_compiler()
+    with tempfile.TemporaryDirectory(prefix="cubex_probe_") as tmp:
+        folder = Path(tmp)
+        for name, text in headers.items():
+            if name.endswith(".h"):
+                (folder / name).write_text(text)
+        (folder / "probe.c").write_text(probe)
+        exe = folder / "probe"
+        cmd = [cc, "-std=c99", "-I", str(folder), "-o", str(exe), str(folder / "probe.c")]
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        if proc.returncode != 0:
+            raise SolverError(f"{failure} ({' '.join(cmd)}):\n"
+                              f"{proc.stderr.strip()}")
+        return subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout
+
+
 class CompiledDualGradient:
     """Algorithm 1 in compiled C, same interface and iterates as the numpy solver.
 
