@@ -253,6 +253,12 @@ class CubeParams:
         return {f.name: (list(getattr(self, f.name)) if f.metadata["kind"] == "vector3"
                          else getattr(self, f.name)) for f in dataclasses.fields(self)}
 
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> "CubeParams":
+        """The inverse of :meth:`to_dict` (lists back to tuples; validated like a new
+        instance): parameters sent as plain values to a worker process."""
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+
     def replace(self, **changes: Any) -> "CubeParams":
         """A copy with some fields changed (validated like a new instance)."""
         unknown = sorted(set(changes) - set(FIELD_NAMES))

@@ -38,8 +38,7 @@ def plant_and_nominal(context, settings: dict[str, Any]) -> tuple[CubeParams, Cu
     """The run's true cube and what its sequence believes (module docstring)."""
     from ..sweep.settings import PARAM_FIELDS
 
-    nominal = CubeParams(**{k: tuple(v) if isinstance(v, list) else v
-                            for k, v in context.params.items()})
+    nominal = CubeParams.from_dict(context.params)
     changes = {k: v for k, v in settings.items() if k in PARAM_FIELDS}
     if "cog_offset_mm" in settings:
         changes["cog_offset"] = tuple(x * 1e-3 for x in settings["cog_offset_mm"])

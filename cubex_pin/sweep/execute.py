@@ -78,14 +78,10 @@ class Context:
     tilt_from: str = "controller"
 
 
-def _cube(values: dict[str, Any]) -> CubeParams:
-    return CubeParams(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
-
-
 def cubes(context: Context) -> tuple[CubeParams, CubeParams]:
     """(nominal, true cube before the run's changes) of a sweep's context."""
-    nominal = _cube(context.params)
-    return nominal, nominal if context.plant is None else _cube(context.plant)
+    nominal = CubeParams.from_dict(context.params)
+    return nominal, nominal if context.plant is None else CubeParams.from_dict(context.plant)
 
 
 def build(context: Context, run: Run):
