@@ -64,6 +64,24 @@ def test_cases_folder_checked(tmp_path):
         rs.case_dirs(tmp_path)
 
 
+@pytest.mark.parametrize("module", ["cubex_pin.ident.redesign_sweep",
+                                    "cubex_pin.ident.coverage"])
+def test_studies_refuse_a_bad_worker_count_before_any_work(tmp_path, module):
+    """``--workers 0`` is an error (exit 2, naming the value), not "every CPU"; nothing is
+    written."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "out"
+    argv = ["--cases", str(CASES) if module.endswith("sweep") else "1", "--workers", "0",
+            "--out", str(out)]
+    done = subprocess.run([sys.executable, "-m", module, *argv], capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 2
+    assert "--workers 0" in done.stderr and "expected an integer" in done.stderr
+    assert not out.exists()
+
+
 @pytest.mark.skipif(not PUBLISHED.is_file(), reason="the study has not been published")
 def test_published_study_is_complete():
     """Every case of the coverage study, every system, controller and design, no failed run:

@@ -295,7 +295,8 @@ def figure(rows: list[dict], path: Path) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from ..sweep.runner import Run, run_tasks
+    from ..errors import ParameterError
+    from ..sweep.runner import Run, check_workers, run_tasks
     from .redesign import summarize as summarize_redesign
 
     parser = argparse.ArgumentParser(prog="python -m cubex_pin.ident.coverage")
@@ -307,6 +308,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.cases < 1:
         parser.error(f"--cases {args.cases}: expected at least 1")
+    try:  # before any work: run_tasks would take 0 for "every CPU"
+        check_workers(args.workers)
+    except ParameterError as exc:
+        parser.error(str(exc))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     runs = [Run(i, i, None) for i in range(args.cases)]

@@ -347,6 +347,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", required=True)
     args = parser.parse_args(argv)
     from ..errors import CubexError
+    from ..sweep.runner import check_workers
+
+    try:  # before any work: run_tasks would take 0 for "every CPU"
+        check_workers(args.workers)
+    except CubexError as exc:
+        parser.error(str(exc))
 
     def progress(done, total, failed):
         if done == total or done % max(total // 20, 1) == 0:
