@@ -362,3 +362,22 @@ def test_a_jump_sweep_writes_its_table_and_map(tmp_path):
     write_outputs(tmp_path, spec, result.rows, {})
     assert "success,failed_phase" in (tmp_path / "sweep.csv").read_text().splitlines()[0]
     assert [p.name for p in plot_all(spec, result.rows, tmp_path)] == ["jump_map.png"]
+
+
+def test_run_tasks_reads_none_as_every_cpu_and_checks_any_count(monkeypatch):
+    """workers=None is every CPU (at most one per run); 0 is refused, not taken for None."""
+    import os
+
+    from cubex_pin.errors import ParameterError
+    from cubex_pin.sweep import runner
+    from cubex_pin.sweep.runs import Run
+
+    used = []
+    monkeypatch.setattr(runner, "_run_local",
+                        lambda task, context, runs, count, report: used.append(count) or [])
+    runs = [Run(i, i, None) for i in range(300)]
+    for workers in (1, 3, None):
+        runner.run_tasks(None, None, runs, workers=workers)
+    assert used == [1, 3, min(os.cpu_count() or 1, len(runs))]
+    with pytest.raises(ParameterError, match="--workers 0"):
+        runner.run_tasks(None, None, runs, workers=0)

@@ -146,7 +146,9 @@ def run_tasks(task: Task, context: Any, runs: list[Run], *, workers: int | None 
         rows, count = _run_dask(task, context, runs, dask, report)
         runner = "dask"
     else:
-        count = min(check_workers(workers or os.cpu_count() or 1), max(len(runs), 1))
+        # None is "every CPU"; any other value, 0 included, is checked as given
+        count = min(check_workers((os.cpu_count() or 1) if workers is None else workers),
+                    max(len(runs), 1))
         rows = _run_local(task, context, runs, count, report)
         runner = "local"
     rows.sort(key=lambda row: row["index"])
